@@ -81,7 +81,18 @@ def build_parser() -> argparse.ArgumentParser:
     _render_args(v, with_flag=False, views=VIEWS[:-1])
 
     sub.add_parser("scenes", help="list the shipped scenes")
+    for name, module in _COMMANDS.items():
+        _command_module(module).add_parser(sub)
     return p
+
+
+# subcommands that live beside their code: each module has add_parser(sub) and run(args) -> int
+_COMMANDS = {"view": "vipfluid.viewer.cli", "study": "vipfluid.study.cli"}
+
+
+def _command_module(module: str):
+    import importlib
+    return importlib.import_module(module)
 
 
 VIEWS = ("shaded", "depth", "normal", "thickness", "level", "saliency")
@@ -107,6 +118,8 @@ def main(argv=None) -> int:
             return _run(args)
         if args.cmd == "render":
             return _render_run(args)
+        if args.cmd in _COMMANDS:
+            return _command_module(_COMMANDS[args.cmd]).run(args)
     except (ConfigError, BackendError) as err:
         print(f"vipfluid: error: {err}", file=sys.stderr)
         return EXIT_USAGE
