@@ -1,0 +1,209 @@
+"""Tables 1 and 2 of §5.2 as Markdown (laid out like the paper), CSV and JSON.
+
+Rows are plain dicts, one per (scene, n*, method); every file is written atomically.
+
+Table 1 row (quality against the HiRes reference, §5.2.1)::
+
+    {scene: str, n_star: int, method: str,
+     psnr_fovea, psnr_salient, psnr_overall: float (dB),
+     ssim_static, ssim_cumul: float,
+     capped: set/list of the metric names whose value is a cap (PSNR of identical images)}
+
+Table 2 row (performance, §5.2.2; each timing twice: measured wall clock and model clock)::
+
+    {scene: str, n_star: int, method: str,
+     particles_mean, particles_std: float (runtime particle count),
+     ms_wall, ms_model: float (time per frame), fps_std_wall, fps_std_model: float (delta),
+     tau_wall, tau_model: float (PTPE@4.0, Eq. 11), speedup_wall, speedup_model: float (vs HiRes)}
+
+Any value but scene, n_star and method may be missing or None (shown as "–"); unknown keys are
+an error. Methods appear in the paper's column order LoRes, FovFluid, Ours, Ours-TSp, HiRes,
+then any other method; scenes in the order SingleDam, JetImpact, Faucet, then any other.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import math
+from pathlib import Path
+
+from ..io.output import _atomic, write_json_atomic
+
+METHOD_ORDER = ("lores", "fovfluid", "vip", "vip-tsp", "hires")
+DISPLAY_NAMES = {"lores": "LoRes", "fovfluid": "FovFluid", "vip": "Ours", "vip-tsp": "Ours-TSp", "hires": "HiRes"}
+SCENE_ORDER = ("single-dam", "jet-impact", "faucet")
+MISSING = "–"
+CAP_MARK = "†"
+
+KEYS = ("scene", "n_star", "method")
+TABLE1_FIELDS = KEYS + ("psnr_fovea", "psnr_salient", "psnr_overall", "ssim_static", "ssim_cumul", "capped")
+TABLE2_FIELDS = KEYS + ("particles_mean", "particles_std", "ms_wall", "ms_model", "fps_std_wall", "fps_std_model",
+                        "tau_wall", "tau_model", "speedup_wall", "speedup_model")
+
+
+def _num(fmt):
+    return lambda r, k: MISSING if _missing(r.get(k)) else format(float(r[k]), fmt)
+
+
+def _speedup(r, k):
+    return MISSING if _missing(r.get(k)) else f"×{float(r[k]):.2f}"
+
+
+def _count(r, _):
+    return format_count(r.get("particles_mean"), r.get("particles_std"))
+
+
+# (field, label, cell formatter) per Markdown row, the paper's labels and arrows
+TABLE1_METRICS = (("psnr_fovea", "PSNR@fov ↑", _num(".2f")), ("psnr_salient", "PSNR@salient ↑", _num(".2f")),
+                  ("psnr_overall", "PSNR@overall ↑", _num(".2f")), ("ssim_static", "SSIM-static ↑", _num(".3f")),
+                  ("ssim_cumul", "SSIM-cumul ↑", _num(".3f")))
+TABLE2_METRICS = (("particles_mean", "runtime num. ↓", _count),
+                  ("ms_wall", "time (ms, wall) ↓", _num(".1f")), ("ms_model", "time (ms, model) ↓", _num(".1f")),
+                  ("fps_std_wall", "fps stddev. δ (wall) ↓", _num(".1f")),
+                  ("fps_std_model", "fps stddev. δ (model) ↓", _num(".1f")),
+                  ("tau_wall", "PTPE@4.0 τ (wall) ↑", _num(".2f")), ("tau_model", "PTPE@4.0 τ (model) ↑", _num(".2f")),
+                  ("speedup_wall", "speed-up (wall) ↑", _speedup), ("speedup_model", "speed-up (model) ↑", _speedup))
+
+
+def display_name(method: str) -> str:
+    """The paper's name of a method id (vip -> Ours); unknown ids unchanged."""
+    return DISPLAY_NAMES.get(method, method)
+
+
+def scene_name(scene: str) -> str:
+    """The paper's spelling of a scene id: single-dam -> SingleDam."""
+    return "".join(p[:1].upper() + p[1:] for p in scene.replace("_", "-").split("-"))
+
+
+def _missing(v) -> bool:
+    if v is None or (isinstance(v, str) and not v):
+        return True
+    try:
+        return math.isnan(float(v))
+    except (TypeError, ValueError):
+        return False
+
+
+def _trim(x: float) -> str:
+    return f"{x:.1f}".removesuffix(".0")
+
+
+def _k(n) -> str:
+    return _trim(n / 1000) + "k" if n >= 1000 else str(n)
+
+
+def format_count(mean, std=None) -> str:
+    """A runtime particle count as in Table 2: "53.2±18.1k"; "16k" when constant (std rounds to
+    0); plain numbers below 1000 ("512±40"); "–" when missing."""
+    if _missing(mean):
+        return MISSING
+    mean = float(mean)
+    scale, unit, fmt = (1000.0, "k", ".1f") if mean >= 1000 else (1.0, "", ".0f")
+    if _missing(std) or round(float(std) / scale, 1 if unit else 0) == 0:
+        return (_trim(mean / scale) if unit else f"{mean:.0f}") + unit
+    return f"{mean / scale:{fmt}}±{float(std) / scale:{fmt}}{unit}"
+
+
+def _order(values, canonical):
+    return [v for v in canonical if v in values] + [v for v in dict.fromkeys(values) if v not in canonical]
+
+
+def _check(rows, fields) -> list[dict]:
+    out, seen = [], set()
+    for r in rows:
+        r = dict(r)
+        unknown = set(r) - set(fields)
+        if unknown:
+            raise ValueError(f"table row: unknown field(s) {sorted(unknown)}; expected {list(fields)}")
+        if any(_missing(r.get(k)) for k in KEYS):
+            raise ValueError(f"table row: scene, n_star and method are required, got {r}")
+        key = (r["scene"], int(r["n_star"]), r["method"])
+        if key in seen:
+            raise ValueError(f"table row: duplicate (scene, n_star, method) {key}")
+        seen.add(key)
+        r["n_star"] = key[1]
+        if "capped" in fields:
+            r["capped"] = sorted(r.get("capped") or ())
+        out.append(r)
+    scenes = _order([r["scene"] for r in out], SCENE_ORDER)
+    methods = _order([r["method"] for r in out], METHOD_ORDER)
+    return sorted(out, key=lambda r: (scenes.index(r["scene"]), r["n_star"], methods.index(r["method"])))
+
+
+def _markdown(rows, metrics, title: str, header: str, notes: list[str]) -> str:
+    methods = _order([r["method"] for r in rows] + list(METHOD_ORDER), METHOD_ORDER)
+    index = {(r["scene"], r["n_star"], r["method"]): r for r in rows}
+    lines, capped_seen = [f"# {title}", "", header, ""], False
+    for scene in dict.fromkeys(r["scene"] for r in rows):
+        stars = sorted({r["n_star"] for r in rows if r["scene"] == scene})
+        cols = [(n, m) for n in stars for m in methods]
+        many = len(stars) > 1
+        heads = [display_name(m) + (f" @{_k(n)}" if many else "") for n, m in cols]
+        lines += [f"## {scene_name(scene)}" + ("" if many else f", n* = {_k(stars[0])}"), "",
+                  "| method | " + " | ".join(heads) + " |", "|---|" + "---:|" * len(cols)]
+        for field, label, cell in metrics:
+            cells = []
+            for n, m in cols:
+                r = index.get((scene, n, m), {})
+                text = cell(r, field)
+                if field in r.get("capped", ()) and text != MISSING:
+                    text, capped_seen = text + CAP_MARK, True
+                cells.append(text)
+            lines.append(f"| {label} | " + " | ".join(cells) + " |")
+        lines.append("")
+    foot = ([f"{CAP_MARK} capped: the image equals the HiRes reference (MSE 0), so the PSNR is infinite; "
+             "the cap is shown."] if capped_seen else []) + notes + [f"{MISSING} no value."]
+    return "\n".join(lines) + "\n" + "\n\n".join(foot) + "\n"
+
+
+def _json_value(v):
+    if isinstance(v, (list, tuple, set)):
+        return [_json_value(x) for x in v]
+    if isinstance(v, str) or v is None:
+        return v
+    if isinstance(v, bool):
+        return v
+    if isinstance(v, int) or (hasattr(v, "dtype") and v.dtype.kind in "iu"):
+        return int(v)
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def _csv_value(v):
+    if isinstance(v, list):
+        return ";".join(v)
+    return "" if _missing(v) else _json_value(v)
+
+
+def _write(rows, out_dir, name: str, fields, metrics, title: str, header: str, notes: list[str]) -> dict[str, Path]:
+    rows = _check(rows, fields)
+    out = Path(out_dir)
+    paths = {ext: out / f"{name}.{ext}" for ext in ("md", "csv", "json")}
+    text = _markdown(rows, metrics, title, header, notes)
+    _atomic(paths["md"], lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(fields), lineterminator="\n")
+    w.writeheader()
+    w.writerows({k: _csv_value(r.get(k)) for k in fields} for r in rows)
+    _atomic(paths["csv"], lambda tmp: Path(tmp).write_text(buf.getvalue(), encoding="utf-8"))
+    write_json_atomic(paths["json"], {"table": name, "title": title, "header": header, "fields": list(fields),
+                                      "rows": [{k: _json_value(r.get(k)) for k in fields} for r in rows]})
+    return paths
+
+
+def write_table1(rows, out_dir, header: str) -> dict[str, Path]:
+    """Table 1 (quality, §5.2.1): writes table1.md/.csv/.json under ``out_dir`` and returns their
+    paths. ``header`` (e.g. the checkpoint frame, resolution and gaze) goes under the title.
+    Markdown: one block per scene, rows = metrics, columns = methods (several n* side by side)."""
+    return _write(rows, out_dir, "table1", TABLE1_FIELDS, TABLE1_METRICS,
+                  "Table 1: Quality comparison (reference: HiRes)", header, [])
+
+
+def write_table2(rows, out_dir, header: str) -> dict[str, Path]:
+    """Table 2 (performance, §5.2.2): writes table2.md/.csv/.json under ``out_dir`` and returns
+    their paths. ``header`` should name the machine and backend the timings come from. Markdown:
+    one block per scene, columns = methods for each n* side by side as in the paper."""
+    notes = ["wall: measured wall-clock time; model: the model clock. τ: Eq. 11 (PTPE@4.0) from the fps mean μ "
+             "and standard deviation δ; speed-up: HiRes time per frame / the method's."]
+    return _write(rows, out_dir, "table2", TABLE2_FIELDS, TABLE2_METRICS,
+                  "Table 2: Performance comparison", header, notes)
