@@ -169,19 +169,34 @@ class Simulation:
                                 domain=(lo, hi))
         self.solver.reorder_hooks.append(self.adapt.reorder)
         self._target = ti.field(ti.i32, self.capacity)
+        self.adapt_timings: dict[str, float] = {}
 
     def _adapt_frame(self) -> dict:
-        """Saliency (or the fovea) -> target levels -> split/merge (Alg. 1-2), before the solver."""
+        """Saliency (or the fovea) -> target levels -> split/merge (Alg. 1-2), before the solver.
+
+        Phase times (ms, synchronised) are kept in ``adapt_timings``."""
+        import taichi as ti
         p = self.particles
         n = p.n
+        T: dict[str, float] = {}
+        t = time.perf_counter()
+
+        def lap(name):
+            nonlocal t
+            ti.sync()
+            now = time.perf_counter()
+            T[name] = (now - t) * 1e3
+            t = now
+
         gs = self.gaze.sample(self.time, self.camera)
         out: dict = {}
         if self.method.policy == "vip":
             self._gbuf.render_fields(p.x, p.r, n=n, level=p.level)
+            lap("gbuffer")
             out = self.saliency.compute(p, n, self.solver.rho, self._gbuf.gbuffer, self.camera, gs)
+            lap("saliency")
             from .saliency.fovea import hysteresis_levels
             hysteresis_levels(n, self.cfg.n_levels, self.level_hysteresis, self.saliency.s, p.level, self._target)
-            target = self._target
             if self.keep_saliency:
                 self.last_saliency = {"x": p.x.to_numpy()[:n], "r": p.r.to_numpy()[:n],
                                       "s": self.saliency.s.to_numpy()[:n], "gaze": gs.overlay(self.camera, False)}
@@ -189,14 +204,17 @@ class Simulation:
             from .saliency.fovea import fovea_levels
             fovea_levels(n, p.x, p.level, self._target, gs.eye, gs.direction, self.fovea_deg, self.band_deg,
                          self.cfg.n_levels)
-            target = self._target
-        st = self.adapt.update(target, n)
+        lap("target")
+        st = self.adapt.update(self._target, n)
+        lap("split_merge")
         per = list(st["particles_per_level"])
         present = [l for l, c in enumerate(per) if c > 0] or [0]
         self.solver.set_level_range(min(present), max(present))
         self.saliency.set_level_range(min(present), max(present))
         if st["splits"] or st["merges"]:
             out["relax_error"] = self.solver.relax(self.cfg.relax_iterations)
+        lap("relax")
+        self.adapt_timings = T
         out.update(splits=st["splits"], merges=st["merges"], per_level=per,
                    capacity_refusals=st.get("capacity_refusals", 0))
         return out

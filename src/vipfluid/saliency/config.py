@@ -55,7 +55,11 @@ class SaliencyConfig(_Strict):
     gamma_floor: Annotated[float, Field(ge=1.0, le=1.0e3)] = 5.0
     """Lower bound of the thickness trim γ, Eq. 7's max(., 5)."""
 
-    # --- normalisation to s (docs/decisions/saliency-normalisation.md)
+    # --- normalisation to s (docs/decisions/saliency-normalisation.md, saliency-term-balance.md)
+    term_balance: Literal["per_term", "raw"] = "per_term"
+    """``per_term``: f_S = f_a + f_m and f_T are each divided by their own running ``percentile``
+    before Eq. 1 weighs them, so α sets their share of F; ``raw``: Eq. 1 on the raw terms (f_T is
+    then ~10x smaller than f_S on single-dam and α barely matters)."""
     normalisation: Literal["running_percentile", "fixed"] = "running_percentile"
     """``running_percentile``: s = clamp(F / S, 0, 1) with S a running high percentile of F over
     the live particles; ``fixed``: S = ``fixed_scale``."""

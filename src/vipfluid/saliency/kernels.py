@@ -146,11 +146,12 @@ def _kernel_temporal(n: ti.i32, support: ti.f32, eps_rho: ti.f32, eps_v: ti.f32,
 
 
 @ti.kernel
-def _kernel_combine(n: ti.i32, alpha: ti.f32, fa_in: ti.template(), fm_in: ti.template(), ft_in: ti.template(),
-                    F_out: ti.template(), fmax_bits_out: ti.template(), bad_out: ti.template()):
-    """Eq. 1-2: F = (1 - α)(f_a + f_m) + α f_T; max F as f32 bits; non-finite F counted and set to 0."""
+def _kernel_combine(n: ti.i32, w_s: ti.f32, w_t: ti.f32, fa_in: ti.template(), fm_in: ti.template(),
+                    ft_in: ti.template(), F_out: ti.template(), fmax_bits_out: ti.template(), bad_out: ti.template()):
+    """Eq. 1-2: F = w_s (f_a + f_m) + w_t f_T (w_s = 1 - α, w_t = α, each over its term's scale);
+    max F as f32 bits; non-finite F counted and set to 0."""
     for i in range(n):
-        F = (1.0 - alpha) * (fa_in[i] + fm_in[i]) + alpha * ft_in[i]
+        F = w_s * (fa_in[i] + fm_in[i]) + w_t * ft_in[i]
         if not (F >= 0.0 and F < 3.0e38):     # NaN fails every comparison
             ti.atomic_add(bad_out[None], 1)
             F = 0.0

@@ -72,6 +72,7 @@ class SaliencyModel:
         self.length = self.cfg.temporal_length or float(table.support(0))
         self.thickness_unit = self.cfg.thickness_unit or float(table.r_star)
         self.scale: float | None = None
+        self.term_scales: dict[str, float | None] = {}
         self.timings: dict[str, float] = {}
         self.last_stats: dict = {}
 
@@ -84,8 +85,9 @@ class SaliencyModel:
         self.grid.set_cell_size(self._grid_support(int(hi)))
 
     def reset(self) -> None:
-        """Forget the running normalisation scale (e.g. at a scene cut)."""
+        """Forget the running normalisation scales (e.g. at a scene cut)."""
         self.scale = None
+        self.term_scales = {}
 
     # ------------------------------------------------------------------------------------------
     def compute(self, particles, n: int, rho_field, gbuffer, camera, gaze_sample, view_eye=None) -> dict:
@@ -137,12 +139,12 @@ class SaliencyModel:
         T["temporal"] = _ms(t0)
 
         t0 = time.perf_counter()
-        self._fmax_bits[None] = 0
-        self._bad[None] = 0
-        fmax = 0.0
-        if n > 0:
-            K._kernel_combine(n, cfg.alpha, self.f_a, self.f_m, self.f_T, self.F, self._fmax_bits, self._bad)
-            fmax = float(np.int32(self._fmax_bits[None]).view(np.float32))
+        w_s, w_t = 1.0 - cfg.alpha, cfg.alpha
+        if cfg.term_balance == "per_term":
+            s_s, s_t = self._term_scale("S", n, 1.0, 0.0), self._term_scale("T", n, 0.0, 1.0)
+            w_s = w_s / s_s if s_s > 0 else 0.0
+            w_t = w_t / s_t if s_t > 0 else 0.0
+        fmax = self._combine(n, w_s, w_t)
         frame_scale = self._frame_scale(n, fmax)
         scale = self._update_scale(frame_scale)
         if n > 0:
@@ -150,16 +152,38 @@ class SaliencyModel:
         T["normalise"] = _ms(t0)
         t0 = time.perf_counter()
         st = self.stats(n)
-        st.update(scale=scale, frame_scale=frame_scale, F_max=fmax, nonfinite=int(self._bad[None]))
+        st.update(scale=scale, frame_scale=frame_scale, F_max=fmax, nonfinite=int(self._bad[None]),
+                  w_s=w_s, w_t=w_t)
         T["stats"] = _ms(t0)
         self.timings = T
         self.last_stats = st
         return st
 
-    def _frame_scale(self, n: int, fmax: float) -> float:
+    def _combine(self, n: int, w_s: float, w_t: float) -> float:
+        """F = w_s f_S + w_t f_T into ``F``; returns max F."""
+        self._fmax_bits[None] = 0
+        self._bad[None] = 0
+        if n == 0:
+            return 0.0
+        K._kernel_combine(n, w_s, w_t, self.f_a, self.f_m, self.f_T, self.F, self._fmax_bits, self._bad)
+        return float(np.int32(self._fmax_bits[None]).view(np.float32))
+
+    def _term_scale(self, term: str, n: int, w_s: float, w_t: float) -> float:
+        """Running ``percentile`` of one term (f_S or f_T) over the live particles, smoothed like
+        the overall scale; the maximum where the percentile is 0 (a term that is sparse), 0 where
+        the term vanishes everywhere (it then gets no weight)."""
+        fmax = self._combine(n, w_s, w_t)
+        q = self._frame_scale(n, fmax, "running_percentile")
+        frame = q if q > 0 else fmax
+        old = self.term_scales.get(term)
+        self.term_scales[term] = frame if old is None or not old > 0 else \
+            (1.0 - self.cfg.smoothing) * old + self.cfg.smoothing * frame
+        return self.term_scales[term]
+
+    def _frame_scale(self, n: int, fmax: float, normalisation: str | None = None) -> float:
         """This frame's normaliser: the configured quantile of F (log histogram, terms.py)."""
         cfg = self.cfg
-        if cfg.normalisation == "fixed":
+        if (normalisation or cfg.normalisation) == "fixed":
             return float(cfg.fixed_scale)
         if n == 0 or not fmax > 0.0:
             return 0.0
