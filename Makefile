@@ -17,8 +17,8 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/vipfluid run --scene single-dam --method hires --n-star 2000 --frames 120 --save-every 10 --render --out $(DEMO_OUT) --force
-	@echo "demo: video $(DEMO_OUT)/video.mp4, report $(DEMO_OUT)/report.md"
+	$(BIN)/vipfluid run --scene single-dam --method vip --n-star 2000 --frames 120 --save-every 10 --render --view shaded,level --out $(DEMO_OUT) --force
+	@echo "demo: videos $(DEMO_OUT)/video.mp4 (shaded) and $(DEMO_OUT)/video-level.mp4 (particle levels), report $(DEMO_OUT)/report.md"
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -ra

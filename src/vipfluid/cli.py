@@ -57,7 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="baseline count n*: coarsest-level particles of the reference volume")
     r.add_argument("--frames", type=_positive_int("--frames", 1), default=None)
     r.add_argument("--out", required=True, help="output directory (must be empty unless --force)")
-    r.add_argument("--method", default="hires", help="lores | hires | fovfluid | vip")
+    r.add_argument("--method", default="hires", help="lores | hires | fovfluid | vip | vip-tsp")
     r.add_argument("--gaze", default="center",
                    help="gaze source: center | fixed:x,y,z | path:FILE (TOML/JSON) | trace:FILE (CSV)")
     r.add_argument("--seed", type=_positive_int("--seed", 0), default=0)
@@ -67,6 +67,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--export", choices=["vtk"], default=None, help="also write VTK (.vtu + .pvd) snapshots")
     r.add_argument("--set", type=_kv, action="append", default=[], metavar="KEY=VALUE",
                    help="override a solver setting, e.g. --set cfl=0.5 (repeatable)")
+    r.add_argument("--clock", choices=["model", "wall"], default=None,
+                   help="frame clock feeding the PTPE tau (Eq. 11): model (deterministic cost model, default) or wall")
+    r.add_argument("--temporal", default=None, metavar="FILE",
+                   help="TOML with temporal settings ([temporal] table or top-level keys), e.g. a `study fit` result")
     r.add_argument("--force", action="store_true", help="write into a non-empty output directory")
     r.add_argument("--threads", type=_positive_int("--threads", 1, 1024), default=None, help="CPU threads")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -98,10 +102,22 @@ def _command_module(module: str):
 VIEWS = ("shaded", "depth", "normal", "thickness", "level", "saliency")
 
 
+def _view_list(s: str) -> list[str]:
+    views = [v.strip() for v in s.split(",") if v.strip()]
+    bad = [v for v in views if v not in VIEWS]
+    if not views or bad or len(set(views)) != len(views):
+        raise argparse.ArgumentTypeError(f"--view: expected distinct views from {', '.join(VIEWS)}, got {s!r}")
+    return views
+
+
 def _render_args(p, with_flag: bool = True, views=None) -> None:
     if with_flag:
         p.add_argument("--render", action="store_true", help="render every frame: DIR/frames/*.png and DIR/video.mp4")
-    p.add_argument("--view", default="shaded", choices=views or VIEWS, help="visualisation mode")
+        p.add_argument("--view", default=["shaded"], type=_view_list, metavar="VIEW[,VIEW...]",
+                       help=f"visualisation mode(s), one of {', '.join(VIEWS)}; the first goes to video.mp4 and "
+                            "frames/, each further one to video-VIEW.mp4 and frames-VIEW/")
+    else:
+        p.add_argument("--view", default="shaded", choices=views or VIEWS, help="visualisation mode")
     p.add_argument("--stereo", action="store_true", help="render both eyes side by side")
     p.add_argument("--width", type=_positive_int("--width", 16, 8192), default=640, help="pixels per eye")
     p.add_argument("--height", type=_positive_int("--height", 16, 8192), default=360)
@@ -144,10 +160,15 @@ def _run(args) -> int:
     # ---- validate everything before anything is written
     scene = load_scene(args.scene)
     method = get_method(args.method)
-    if args.view == "saliency" and method.policy != "vip":
+    if "saliency" in args.view and method.policy != "vip":
         raise ConfigError("--view: 'saliency' needs --method vip (the other methods compute no saliency)")
     overrides = dict(args.set)
     scene.solver_config(**overrides)
+    temporal = load_temporal(args.temporal)
+    if args.clock:
+        temporal["clock"] = args.clock
+    from .temporal import TemporalConfig
+    TemporalConfig.from_dict({**scene.temporal, **temporal})
     n_star = args.n_star or scene.defaults.n_star
     frames = args.frames or scene.defaults.frames
     RunWriter.check_writable(args.out)
@@ -162,8 +183,8 @@ def _run(args) -> int:
         from .render.scene_view import camera_for
         gaze_from_spec(args.gaze, camera_for(scene))     # a broken gaze file fails here, before any output
     sim = Simulation(scene, n_star=n_star, method=args.method, seed=args.seed, arch=args.arch, solver=overrides,
-                     gaze=args.gaze, view_size=(args.width, args.height))
-    sim.keep_saliency = args.render and args.view == "saliency"
+                     gaze=args.gaze, view_size=(args.width, args.height), temporal=temporal)
+    sim.keep_saliency = args.render and "saliency" in args.view
     render = None
     if args.render:
         render = _FrameRenderer(scene, args, writer.out, sim.cfg.n_levels)
@@ -213,48 +234,57 @@ def _run(args) -> int:
 
 
 class _FrameRenderer:
-    """Renders each frame to DIR/frames/frame_NNNNN.png and appends it to DIR/video.mp4."""
+    """Renders each frame in every requested view: the first to DIR/frames/frame_NNNNN.png and
+    DIR/video.mp4, each further one to DIR/frames-VIEW/ and DIR/video-VIEW.mp4."""
 
     def __init__(self, scene, args, out, n_levels: int):
         from .render.io import VideoWriter
         from .render.scene_view import renderer_for
         self.args = args
         self.out = out
-        mode = "scalar" if args.view == "saliency" else args.view
-        extra = {"scalar_range": (0.0, 1.0)} if args.view == "saliency" else {}
-        self.renderer = renderer_for(scene, mode, args.stereo, args.width, args.height, n_levels, **extra)
-        self.video = VideoWriter(out / "video.mp4", fps=args.fps)
+        self.views = []
+        for k, view in enumerate(args.view):
+            mode = "scalar" if view == "saliency" else view
+            extra = {"scalar_range": (0.0, 1.0)} if view == "saliency" else {}
+            r = renderer_for(scene, mode, args.stereo, args.width, args.height, n_levels, **extra)
+            suffix = "" if k == 0 else f"-{view}"
+            self.views.append((view, r, out / f"frames{suffix}", VideoWriter(out / f"video{suffix}.mp4", fps=args.fps)))
         self.ms: list[float] = []
 
     def describe(self) -> dict:
-        return {"view": self.args.view, "stereo": self.args.stereo, "width": self.args.width,
-                "height": self.args.height, "fps": self.args.fps,
-                "settings": self.renderer.settings.model_dump(mode="json"),
-                "camera": self.renderer.camera.model_dump(mode="json")}
+        r0 = self.views[0][1]
+        return {"view": self.args.view[0], "views": list(self.args.view), "stereo": self.args.stereo,
+                "width": self.args.width, "height": self.args.height, "fps": self.args.fps,
+                "settings": r0.settings.model_dump(mode="json"), "camera": r0.camera.model_dump(mode="json")}
 
     def frame(self, frame: int, sim) -> float:
+        """Render the frame in every view; returns the ms of the first."""
         from .render.io import write_png
-        gaze = None
-        if sim.method.adaptive:
-            gaze = sim.gaze.sample(sim.time, sim.camera).overlay(self.renderer.camera, self.args.stereo)
-        t = time.perf_counter()
-        if self.args.view == "saliency":
-            s = sim.last_saliency      # the saliency of the frame's start (what drove its levels)
-            img = self.renderer.render(s["x"], s["r"], scalar=s["s"], gaze=gaze)
-        else:
-            state = sim.state()
-            img = self.renderer.render(state["x"], state["r"], level=state["level"], gaze=gaze)
-        ms = (time.perf_counter() - t) * 1e3
-        self.ms.append(ms)
-        write_png(self.out / "frames" / f"frame_{frame:05d}.png", img)
-        self.video.append(img)
-        return ms
+        state = sim.state()
+        first = None
+        for view, r, folder, video in self.views:
+            gaze = None
+            if sim.method.adaptive:
+                gaze = sim.gaze.sample(sim.time, sim.camera).overlay(r.camera, self.args.stereo)
+            t = time.perf_counter()
+            if view == "saliency":
+                s = sim.last_saliency      # the saliency of the frame's start (what drove its levels)
+                img = r.render(s["x"], s["r"], scalar=s["s"], gaze=gaze)
+            else:
+                img = r.render(state["x"], state["r"], level=state["level"], gaze=gaze)
+            ms = (time.perf_counter() - t) * 1e3
+            first = ms if first is None else first
+            write_png(folder / f"frame_{frame:05d}.png", img)
+            video.append(img)
+        self.ms.append(first)
+        return first
 
     def close(self, ok: bool) -> None:
-        if ok:
-            self.video.close()
-        else:
-            self.video.abort()
+        for *_, video in self.views:
+            if ok:
+                video.close()
+            else:
+                video.abort()
 
     def median_ms(self) -> float | None:
         import numpy as np
@@ -319,6 +349,37 @@ def _render_run(args) -> int:
     return 0
 
 
+def load_temporal(path) -> dict:
+    """Temporal settings from a TOML file: its [temporal] table, or its top-level keys."""
+    if path is None:
+        return {}
+    import tomllib
+    from pathlib import Path
+    try:
+        data = tomllib.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"--temporal: no such file {path}") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+        raise ConfigError(f"--temporal: {path} is not valid TOML ({err})") from None
+    data = data.get("temporal", data)
+    if not isinstance(data, dict):
+        raise ConfigError(f"--temporal: {path}: expected a [temporal] table")
+    return dict(data)
+
+
+def frame_rate_stats(ms, a: float, b: float) -> dict:
+    """fps mean and standard deviation of per-frame times (ms) and Eq. 11's tau over the run."""
+    import numpy as np
+    from .temporal import tau
+    ms = np.asarray(ms, float)
+    ms = ms[np.isfinite(ms) & (ms > 0)]
+    if len(ms) == 0:
+        return {"fps_mean": None, "fps_std": None, "tau": None}
+    fps = 1000.0 / ms
+    mu, delta = float(fps.mean()), float(fps.std())
+    return {"fps_mean": mu, "fps_std": delta, "tau": tau(mu, delta, a, b)}
+
+
 def summarize(sim, stats, wall_s: float) -> dict:
     import numpy as np
     if not stats:
@@ -348,6 +409,11 @@ def summarize(sim, stats, wall_s: float) -> dict:
         "outside_domain": sim.outside_domain(),
         "finite": finite,
         "warnings": sorted({w for s in stats for w in s.warnings.split(";") if w}),
+        "clock": sim.temporal_cfg.clock,
+        "frame_rate": frame_rate_stats([s.clock_ms for s in stats[1:]] or [stats[0].clock_ms],
+                                       sim.temporal_cfg.ptpe_a, sim.temporal_cfg.ptpe_b),
+        "tau_window_mean": float(np.mean(taus)) if (taus := [s.tau for s in stats if math.isfinite(s.tau)]) else None,
+        "active_fraction_mean": float(np.mean([s.active_fraction for s in stats])),
     }
 
 
@@ -359,6 +425,12 @@ def _print_summary(s: dict, out) -> None:
           f"{s['iterations_per_substep']:.1f} iterations x {s['substeps_per_frame']:.1f} substeps per frame")
     if s.get("render_ms_median") is not None:
         print(f"  rendered {s['frames']} frames to video.mp4 ({s['render_ms_median']:.0f} ms/frame median)")
+    fr = s.get("frame_rate") or {}
+    if fr.get("fps_mean") is not None:
+        tw = s.get("tau_window_mean")
+        print(f"  {s['clock']} clock: fps mean {fr['fps_mean']:.1f}, fps std {fr['fps_std']:.1f}, PTPE tau {fr['tau']:.2f}"
+              + (f" (window mean {tw:.2f})" if tw is not None else "")
+              + f", active fraction {s['active_fraction_mean']:.3f}")
     print(f"  max speed {s['max_speed']:.2f} m/s, outside domain {s['outside_domain']}, finite {s['finite']}"
           + (f", warnings: {', '.join(s['warnings'])}" if s['warnings'] else ""))
 

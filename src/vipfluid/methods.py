@@ -4,7 +4,9 @@
 * ``hires``: every particle at the finest level (2^(N-1) n*), the reference;
 * ``fovfluid``: our re-implementation of FovFluid (ref. [42]): two levels, finest inside the
   fovea, coarsest outside, a transition band; eccentricity only;
-* ``vip``: the full saliency model (Eq. 1-9) driving split and merge (Alg. 1-2).
+* ``vip``: the full saliency model (Eq. 1-9) driving split and merge (Alg. 1-2);
+* ``vip-tsp``: ``vip`` with the temporal acceleration (Eq. 11-14, Alg. 3): when the PTPE
+  tolerance tau < 0 only a sampled set of particles is solved, the rest follow coarse grids.
 """
 from __future__ import annotations
 
@@ -18,6 +20,7 @@ class Method:
     name: str
     description: str
     policy: str  # "finest" | "coarsest" | "fovfluid" | "vip"
+    temporal: bool = False  # Alg. 3 temporal acceleration (vip-tsp)
 
     @property
     def adaptive(self) -> bool:
@@ -42,6 +45,8 @@ METHODS: dict[str, Method] = {
     "hires": Method("hires", "PBF, every particle at the finest level (2^(N-1) n* particles), the reference", "finest"),
     "fovfluid": Method("fovfluid", "FovFluid [42]: finest in the fovea, coarsest outside, eccentricity only", "fovfluid"),
     "vip": Method("vip", "ViP-Fluid: spatio-temporal saliency (Eq. 1-9) drives split/merge (Alg. 1-2)", "vip"),
+    "vip-tsp": Method("vip-tsp", "ViP-Fluid with the PTPE-guided temporal acceleration (Eq. 11-14, Alg. 3)", "vip",
+                      temporal=True),
 }
 
 

@@ -48,6 +48,11 @@ class FrameStats:
     splits: int = 0
     merges: int = 0
     adapt_ms: float = 0.0           # G-buffer + saliency + split/merge time in the frame
+    clock: str = ""                 # frame clock feeding Eq. 11: "model" | "wall"
+    clock_ms: float = float("nan")  # this frame's time on that clock
+    tau: float = float("nan")       # Eq. 11 over the window before this frame (what Alg. 3 decided on)
+    beta: float = 1.0               # Alg. 3 l. 8 (1: every particle solved)
+    active_fraction: float = 1.0    # solved particles / live particles at the start of the frame
 
     def row(self) -> dict:
         return asdict(self)
@@ -65,12 +70,16 @@ class Simulation:
     seed: seeds the initial jitter (and every later random choice).
     arch: Taichi backend (cpu | cuda | vulkan | auto), initialised on first use.
     solver: overrides of :class:`vipfluid.config.SolverConfig` fields.
+    capacity: at least this many particle slots (e.g. to load another method's state).
+    temporal: settings of :class:`vipfluid.temporal.TemporalConfig` (the frame clock and the
+        PTPE window are kept for every method; the acceleration acts in ``vip-tsp`` only).
     """
 
     def __init__(self, scene: str | Path | Scene = "single-dam", n_star: int | None = None, method: str = "hires",
                  seed: int = 0, arch: str = "cpu", solver: dict | None = None, gaze: str = "center",
                  saliency: dict | None = None, view_size: tuple[int, int] = (640, 360),
-                 fovea_deg: float = 7.5, band_deg: float = 5.0):
+                 fovea_deg: float = 7.5, band_deg: float = 5.0, temporal: dict | None = None,
+                 capacity: int | None = None):
         self.scene = scene if isinstance(scene, Scene) else load_scene(scene)
         self.method = get_method(method)
         self.n_star = int(n_star if n_star is not None else self.scene.defaults.n_star)
@@ -87,6 +96,10 @@ class Simulation:
             raise ConfigError(f"fovea_deg/band_deg: expected 0 < fovea < 90 and 0 <= band < 90 degrees, got {fovea_deg}, {band_deg}")
         self.fovea_deg, self.band_deg = float(fovea_deg), float(band_deg)
         self.level_hysteresis = 0.5   # levels of margin before a vip particle coarsens
+        from .temporal import TemporalConfig
+        from .temporal.controller import FrameClock
+        self.temporal_cfg = TemporalConfig.from_dict({**self.scene.temporal, **(temporal or {})})
+        self.clock = FrameClock(self.temporal_cfg)
         self.arch = backend.init(arch)
 
         from .solver.boundary import Boundary
@@ -96,6 +109,7 @@ class Simulation:
 
         sc, cfg = self.scene, self.cfg
         N = cfg.n_levels
+        capacity_min = capacity
         self.table = LevelTable.from_baseline(sc.reference_volume, self.n_star, N, sc.fluid.rest_density,
                                               cfg.support_factor)
         self.rng = np.random.default_rng(seed)
@@ -106,7 +120,7 @@ class Simulation:
         lo_level, _ = self.method.level_range(N)
         finest_dx = float(self.table.spacing(lo_level))
         capacity = int(math.ceil(cfg.capacity_factor * sc.reference_volume / finest_dx**3)) + len(x0) // 16 + 1024
-        capacity = max(capacity, len(x0) + 1024)
+        capacity = max(capacity, len(x0) + 1024, int(capacity_min or 0))
         self.capacity = capacity
 
         self.particles = Particles(capacity)
@@ -134,7 +148,8 @@ class Simulation:
             self.solver.set_disc(np.concatenate(discs))
         self.gaze_spec = gaze
         self.view_size = tuple(int(v) for v in view_size)
-        self.saliency = self.adapt = self._gbuf = None
+        self.saliency = self.adapt = self._gbuf = self.tsp = None
+        self.last_targets: dict = {}
         self.last_saliency: dict | None = None
         self.keep_saliency = False      # copy x, r, s each frame (for --view saliency)
         if self.method.adaptive:
@@ -169,6 +184,10 @@ class Simulation:
                                 domain=(lo, hi))
         self.solver.reorder_hooks.append(self.adapt.reorder)
         self._target = ti.field(ti.i32, self.capacity)
+        if self.method.temporal:
+            from .temporal.controller import TemporalController
+            self.tsp = TemporalController(self.temporal_cfg, self.particles, self.solver, self.adapt, self.table,
+                                          lo, hi, self.seed)
         self.adapt_timings: dict[str, float] = {}
 
     def _adapt_frame(self) -> dict:
@@ -189,21 +208,8 @@ class Simulation:
             t = now
 
         gs = self.gaze.sample(self.time, self.camera)
-        out: dict = {}
-        if self.method.policy == "vip":
-            self._gbuf.render_fields(p.x, p.r, n=n, level=p.level)
-            lap("gbuffer")
-            out = self.saliency.compute(p, n, self.solver.rho, self._gbuf.gbuffer, self.camera, gs)
-            lap("saliency")
-            from .saliency.fovea import hysteresis_levels
-            hysteresis_levels(n, self.cfg.n_levels, self.level_hysteresis, self.saliency.s, p.level, self._target)
-            if self.keep_saliency:
-                self.last_saliency = {"x": p.x.to_numpy()[:n], "r": p.r.to_numpy()[:n],
-                                      "s": self.saliency.s.to_numpy()[:n], "gaze": gs.overlay(self.camera, False)}
-        else:
-            from .saliency.fovea import fovea_levels
-            fovea_levels(n, p.x, p.level, self._target, gs.eye, gs.direction, self.fovea_deg, self.band_deg,
-                         self.cfg.n_levels)
+        self._targets(gs, hysteresis=True, lap=lap)
+        out = dict(self.last_targets)
         lap("target")
         st = self.adapt.update(self._target, n)
         lap("split_merge")
@@ -219,6 +225,34 @@ class Simulation:
                    capacity_refusals=st.get("capacity_refusals", 0))
         return out
 
+    def _targets(self, gs, hysteresis: bool, lap=lambda name: None):
+        """Target levels of the live particles into ``_target`` (returned): Eq. 9 from the
+        saliency (vip, with the coarsening hysteresis) or the fovea (fovfluid). ``lap`` times
+        the phases; the saliency statistics are left in ``last_targets``."""
+        p = self.particles
+        n = p.n
+        out: dict = {}
+        if self.method.policy == "vip":
+            self._gbuf.render_fields(p.x, p.r, n=n, level=p.level)
+            lap("gbuffer")
+            out = self.saliency.compute(p, n, self.solver.rho, self._gbuf.gbuffer, self.camera, gs)
+            lap("saliency")
+            from .saliency.fovea import hysteresis_levels
+            hysteresis_levels(n, self.cfg.n_levels, self.level_hysteresis if hysteresis else 0.0, self.saliency.s,
+                              p.level, self._target)
+            if self.tsp is not None:
+                self.tsp.carry_saliency(self.saliency.s, n)
+                self.tsp.pause_splits(self._target, n)
+            if self.keep_saliency:
+                self.last_saliency = {"x": p.x.to_numpy()[:n], "r": p.r.to_numpy()[:n],
+                                      "s": self.saliency.s.to_numpy()[:n], "gaze": gs.overlay(self.camera, False)}
+        else:
+            from .saliency.fovea import fovea_levels
+            fovea_levels(n, p.x, p.level, self._target, gs.eye, gs.direction, self.fovea_deg, self.band_deg,
+                         self.cfg.n_levels)
+        self.last_targets = out
+        return self._target
+
     # ------------------------------------------------------------------ stepping
     def step(self) -> FrameStats:
         """Advance one frame (frame_dt of simulated time); return its statistics."""
@@ -230,6 +264,9 @@ class Simulation:
             ta = time.perf_counter()
             ad = self._adapt_frame()
             adapt_ms = (time.perf_counter() - ta) * 1e3
+        tau = self.clock.window.state().tau
+        tp = self.tsp.begin_frame(tau) if self.tsp is not None else {"beta": 1.0, "active_fraction": 1.0}
+        solved = self.particles.n - self.solver.n_inactive
         remaining = cfg.frame_dt
         sub = its = emitted = removed = 0
         errs, err_max, max_nbr, dt_min = [], 0.0, 0, math.inf
@@ -260,11 +297,15 @@ class Simulation:
             warnings.append("neighbors")
             log.warning("frame %d: a particle had %d neighbours, more than max_neighbors=%d (extra dropped)",
                         self.frame, max_nbr, cfg.max_neighbors)
+        if self.tsp is not None:
+            self.tsp.end_frame()
         self.frame += 1
         self.emitted_total += emitted
         self.removed_total += removed
         wall = (time.perf_counter() - t0) * 1e3
         n = self.particles.n
+        clock_ms = self.clock.frame_ms(wall, solved, n)
+        self.clock.push(clock_ms)
         vmax = self._max_speed()
         if not math.isfinite(vmax):
             raise FloatingPointError(f"frame {self.frame}: non-finite velocity (the simulation blew up)")
@@ -276,7 +317,48 @@ class Simulation:
                           err_max, its, sub, dt_min, emitted, removed, max_nbr, vmax, ";".join(warnings),
                           ";".join(str(int(c)) for c in per), ad.get("s_mean", nan), ad.get("s_max", nan),
                           ad.get("f_a_mean", nan), ad.get("f_m_mean", nan), ad.get("f_T_mean", nan),
-                          int(ad.get("splits", 0)), int(ad.get("merges", 0)), adapt_ms)
+                          int(ad.get("splits", 0)), int(ad.get("merges", 0)), adapt_ms, self.temporal_cfg.clock,
+                          clock_ms, tau, tp["beta"], tp["active_fraction"])
+
+    def load_state(self, state: dict, time: float = 0.0, frame: int = 0, convert: bool = True) -> dict:
+        """Replace the particles with ``state`` (x, v, level as from :meth:`state`) at ``time``.
+
+        With ``convert`` the set becomes this method's (§5.2.1's checkpoint conversion,
+        adaptivity/convert.py): a fixed-level method merges it towards its level, an adaptive one
+        towards the target levels its saliency (or fovea) gives this state. Particles that find
+        no partner stay finer. Returns {"particles", "unconverted"} (particles finer than asked)."""
+        from .adaptivity.convert import coarsen
+        x, v, level = (np.asarray(state[k]) for k in ("x", "v", "level"))
+        N = self.cfg.n_levels
+        lo, hi = self.method.level_range(N)
+        self._set_particles(x, v, level, time, frame)
+        target = np.full(len(x), lo)
+        if convert and self.method.adaptive:
+            self.solver.relax(1)                                  # densities of this state (f_T, Eq. 6)
+            target = self._targets(self.gaze.sample(self.time, self.camera), hysteresis=False).to_numpy()[: len(x)]
+        if convert and (target > level).any():
+            x, v, level = coarsen(x, v, level, target, self.table.radius)
+            self._set_particles(x, v, level, time, frame)
+            self.solver.relax(self.cfg.relax_iterations)      # merged pairs overlap their neighbours
+        self.initial_mass = self.solver.total_mass()
+        lv = self.particles.level.to_numpy()[: self.particles.n]
+        return {"particles": int(self.particles.n), "unconverted": int(np.sum(lv < lo)) if not self.method.adaptive else 0}
+
+    def _set_particles(self, x, v, level, time: float, frame: int) -> None:
+        if len(x) > self.capacity:
+            raise ConfigError(f"state: {len(x)} particles exceed this simulation's capacity {self.capacity}")
+        self.particles.set(x, v, level, self.table)
+        self.solver.set_active(None)
+        self.solver.wabs.fill(0.0)
+        present = sorted(set(np.asarray(level).tolist())) or [0]
+        coarsest = max(present[-1], self.method.level_range(self.cfg.n_levels)[0])   # the grid's allocated cells
+        self.solver.set_level_range(present[0], coarsest)
+        self.time, self.frame = float(time), int(frame)
+        self.clock.window.reset()
+        if self.method.adaptive:
+            self.adapt.reset_history()
+            self.saliency.set_level_range(present[0], coarsest)
+            self.saliency.reset()
 
     def levels_histogram(self) -> list[int]:
         lv = self.particles.level.to_numpy()[: self.particles.n]
@@ -346,6 +428,7 @@ class Simulation:
             "saliency": self.saliency.cfg.model_dump(mode="json") if self.saliency else None,
             "fovea_deg": self.fovea_deg if self.method.policy == "fovfluid" else None,
             "band_deg": self.band_deg if self.method.policy == "fovfluid" else None,
+            "temporal": self.temporal_cfg.model_dump(mode="json"),
             "initial_particles": int(self.particles.n),
             "initial_mass": self.initial_mass,
         }

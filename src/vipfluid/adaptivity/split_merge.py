@@ -98,6 +98,9 @@ class Adaptivity:
         self.hist_pid = ti.field(ti.i32, c)
         self.hist_pid.fill(-1)
         self.since_split.fill(SINCE_MAX)
+        # a per-particle scalar that follows the particles through split (children inherit),
+        # merge (the larger of the two), compaction and reorders: vip-tsp's saliency s (Eq. 12)
+        self.carry = ti.field(ti.f32, c)
         # per-frame scratch
         self.tgt = ti.field(ti.i32, c)           # clamped target level
         self.ksplit = ti.field(ti.i32, c)        # levels this particle descends this frame
@@ -113,7 +116,7 @@ class Adaptivity:
         self._sx = ti.Vector.field(3, ti.f32, c); self._sv = ti.Vector.field(3, ti.f32, c)
         self._sm = ti.field(ti.f32, c); self._sr = ti.field(ti.f32, c); self._sh = ti.field(ti.f32, c)
         self._sl = ti.field(ti.i32, c); self._sp = ti.field(ti.i32, c)
-        self._ss = ti.field(ti.i32, c); self._shp = ti.field(ti.i32, c)
+        self._ss = ti.field(ti.i32, c); self._shp = ti.field(ti.i32, c); self._sc = ti.field(ti.f32, c)
         self._domain = domain
         self.grid = None  # NeighborGrid, made at the first merge
 
@@ -121,7 +124,7 @@ class Adaptivity:
     @property
     def history_fields(self) -> dict:
         """Fields index-aligned with the particles that a spatial reorder must permute."""
-        return {"since_split": self.since_split, "hist_pid": self.hist_pid}
+        return {"since_split": self.since_split, "hist_pid": self.hist_pid, "carry": self.carry}
 
     def reorder(self, order, n: int) -> None:
         """Permute the history like the particles: new slot i takes old slot ``order[i]``.
@@ -201,22 +204,27 @@ class Adaptivity:
         pid = self.p.pid.to_numpy()
         hp = self.hist_pid.to_numpy()
         ss = self.since_split.to_numpy()
+        cy = self.carry.to_numpy()
         k = self._n_known
-        known_pid, known_ss = hp[:k], ss[:k]
+        known_pid, known_ss, known_cy = hp[:k], ss[:k], cy[:k]
         ok = known_pid >= 0
-        known_pid, known_ss = known_pid[ok], known_ss[ok]
+        known_pid, known_ss, known_cy = known_pid[ok], known_ss[ok], known_cy[ok]
         srt = np.argsort(known_pid, kind="stable")
-        known_pid, known_ss = known_pid[srt], known_ss[srt]
+        known_pid, known_ss, known_cy = known_pid[srt], known_ss[srt], known_cy[srt]
         want = pid[:n]
         new_ss = np.full(n, SINCE_MAX, np.int32)
+        new_cy = np.zeros(n, np.float32)
         if len(known_pid):
             pos = np.minimum(np.searchsorted(known_pid, want), len(known_pid) - 1)
             hit = known_pid[pos] == want
             new_ss[hit] = known_ss[pos[hit]]
+            new_cy[hit] = known_cy[pos[hit]]
         hp[:n] = want
         ss[:n] = new_ss
+        cy[:n] = new_cy
         self.hist_pid.from_numpy(hp)
         self.since_split.from_numpy(ss)
+        self.carry.from_numpy(cy)
         if not self._warned_remap and self._n_known > 0:
             log.debug("adaptivity: particle order changed without reorder(); split history remapped by pid")
             self._warned_remap = True
@@ -316,9 +324,11 @@ class Adaptivity:
             o = order[i]
             self._ss[i] = self.since_split[o]
             self._shp[i] = self.hist_pid[o]
+            self._sc[i] = self.carry[o]
         for i in range(n):
             self.since_split[i] = self._ss[i]
             self.hist_pid[i] = self._shp[i]
+            self.carry[i] = self._sc[i]
 
     @ti.kernel
     def _k_load_target(self, lmax: ti.i32, target_in: ti.template(), n: ti.i32):
@@ -356,6 +366,7 @@ class Adaptivity:
         x0 = self.p.x[i]
         v0 = self.p.v[i]
         pid = self.p.pid[i]
+        c0 = self.carry[i]
         # Alg. 1 l. 4: random diagonals of the circumscribing cube, one per split depth and all
         # different (an ordered choice of k of the 4 body diagonals; k <= 3). Independent
         # choices per node would let grandchildren overlap (adaptivity-split-geometry.md).
@@ -407,6 +418,7 @@ class Adaptivity:
             self.p.pid[slot] = cpid
             self.hist_pid[slot] = cpid
             self.since_split[slot] = 0
+            self.carry[slot] = c0
             # children keep the parent's target: below their level only if k was capped, and
             # never coarser, so no child is a merge candidate in the frame it was made
             if c > 0:
@@ -561,6 +573,7 @@ class Adaptivity:
                 self.p.h[i] = self.lv_h[L1]
                 self.p.level[i] = L1
                 self.since_split[i] = ti.min(self.since_split[i], self.since_split[j])
+                self.carry[i] = ti.max(self.carry[i], self.carry[j])
                 self.alive[j] = 0
 
     # ================================================================== kernels: compaction
@@ -577,7 +590,7 @@ class Adaptivity:
                 self._sx[d] = self.p.x[i]; self._sv[d] = self.p.v[i]
                 self._sm[d] = self.p.m[i]; self._sr[d] = self.p.r[i]; self._sh[d] = self.p.h[i]
                 self._sl[d] = self.p.level[i]; self._sp[d] = self.p.pid[i]
-                self._ss[d] = self.since_split[i]; self._shp[d] = self.hist_pid[i]
+                self._ss[d] = self.since_split[i]; self._shp[d] = self.hist_pid[i]; self._sc[d] = self.carry[i]
 
     @ti.kernel
     def _k_compact_copy(self, m: ti.i32):
@@ -585,7 +598,7 @@ class Adaptivity:
             self.p.x[i] = self._sx[i]; self.p.v[i] = self._sv[i]
             self.p.m[i] = self._sm[i]; self.p.r[i] = self._sr[i]; self.p.h[i] = self._sh[i]
             self.p.level[i] = self._sl[i]; self.p.pid[i] = self._sp[i]
-            self.since_split[i] = self._ss[i]; self.hist_pid[i] = self._shp[i]
+            self.since_split[i] = self._ss[i]; self.hist_pid[i] = self._shp[i]; self.carry[i] = self._sc[i]
 
     # ================================================================== kernels: stats
     @ti.kernel

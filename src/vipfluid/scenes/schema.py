@@ -120,6 +120,8 @@ class Scene(_Strict):
     defaults: Defaults = Defaults()
     solver: dict = Field(default_factory=dict)
     """Overrides of :class:`vipfluid.config.SolverConfig` fields for this scene."""
+    temporal: dict = Field(default_factory=dict)
+    """Overrides of :class:`vipfluid.temporal.TemporalConfig` fields (vip-tsp, the frame clock)."""
 
     @model_validator(mode="after")
     def _consistent(self):

@@ -60,6 +60,7 @@ class NeighborGrid:
         self.reach = int(reach)  # cells per support radius: a query scans (2 reach + 1)^2 rows
         self.capacity = int(capacity)
         self.max_neighbors = int(max_neighbors)
+        self._all = None                          # all-ones mask for build() without one
         self.lo = np.asarray(lo, dtype=np.float64)
         self.hi = np.asarray(hi, dtype=np.float64)
         self.min_cell_size = float(min(cell_size, min_cell_size or cell_size))
@@ -154,8 +155,10 @@ class NeighborGrid:
             self.order[d] = i
 
     # ------------------------------------------------------------------ neighbour lists
-    def build(self, pos, h, n: int) -> int:
-        """Neighbour lists of sorted particles: all j != i with |x_ij| < (h_i + h_j)/2.
+    def build(self, pos, h, n: int, active=None) -> int:
+        """Neighbour lists of sorted particles: all j != i with |x_ij| < (h_i + h_j)/2, for the
+        particles with ``active[i] != 0`` (an i32 field, default all; the others get an empty
+        list but are still found as neighbours: Alg. 3's inactive particles).
 
         Requires ``pos`` sorted by the last :meth:`sort` (i.e. after the gather) and
         ``h.max() <= cell_size``. Returns the largest neighbour count (> max_neighbors means
@@ -164,13 +167,18 @@ class NeighborGrid:
         o = self.origin.astype(np.float32)
         nx, ny, nz = self.dims
         self.overflow[None] = 0
-        self._k_build(pos, h, n, o[0], o[1], o[2], 1.0 / self.cell_size, nx, ny, nz)
+        if active is None:
+            if self._all is None:
+                self._all = ti.field(ti.i32, self.capacity)
+                self._all.fill(1)
+            active = self._all
+        self._k_build(pos, h, active, n, o[0], o[1], o[2], 1.0 / self.cell_size, nx, ny, nz)
         self._k_max_raw(n, (n + SCAN_BLOCK - 1) // SCAN_BLOCK)
         return int(self.overflow[None])
 
     @ti.kernel
-    def _k_build(self, pos: ti.template(), h: ti.template(), n: ti.i32, ox: ti.f32, oy: ti.f32, oz: ti.f32,
-                 inv: ti.f32, nx: ti.i32, ny: ti.i32, nz: ti.i32):
+    def _k_build(self, pos: ti.template(), h: ti.template(), active: ti.template(), n: ti.i32, ox: ti.f32,
+                 oy: ti.f32, oz: ti.f32, inv: ti.f32, nx: ti.i32, ny: ti.i32, nz: ti.i32):
         K = ti.static(self.max_neighbors)
         R = ti.static(self.reach)
         cs = 1.0 / inv
@@ -180,9 +188,10 @@ class NeighborGrid:
             hi = h[i]
             fx, fy, fz, ix, iy, iz = query_cell(p, ox, oy, oz, inv, R, nx, ny, nz)
             cnt = 0
+            on = active[i] != 0
             for dz, dy in ti.static(ti.ndrange((-R, R + 1), (-R, R + 1))):
                 # skip rows that lie entirely beyond the largest support
-                if row_gap2(fy, fz, iy, iz, dy, dz, cs) < hmax * hmax:
+                if on and row_gap2(fy, fz, iy, iz, dy, dz, cs) < hmax * hmax:
                     row = ((iz + dz) * ny + (iy + dy)) * nx + ix
                     for j in range(self.start[row - R], self.start[row + R + 1]):
                         if j != i:

@@ -100,11 +100,17 @@ class PBFSolver:
         self.wabs = ti.field(ti.f32, c)             # |ω| of the last substep (moves with the sort)
         self.v2 = ti.Vector.field(3, ti.f32, c)
         self.alive = ti.field(ti.i32, c)
+        # Alg. 3: particles with active[i] == 0 are not solved this frame; they move with the
+        # velocity of ``passive`` (the temporal grids) and neighbours see them as they are
+        self.active = ti.field(ti.i32, c)
+        self.active.fill(1)
+        self.n_inactive = 0           # host count of inactive particles (0: plain PBF)
+        self.passive = None           # object with splat(n, ...) and a ti.func sample(x, level)
         # reorder scratch
         self._sx = ti.Vector.field(3, ti.f32, c); self._sv = ti.Vector.field(3, ti.f32, c)
         self._sxp = ti.Vector.field(3, ti.f32, c)
         self._sm = ti.field(ti.f32, c); self._sr = ti.field(ti.f32, c); self._sh = ti.field(ti.f32, c)
-        self._sl = ti.field(ti.i32, c); self._sp = ti.field(ti.i32, c)
+        self._sl = ti.field(ti.i32, c); self._sp = ti.field(ti.i32, c); self._sa = ti.field(ti.i32, c)
         nb = (c + RED_BLOCK - 1) // RED_BLOCK
         self._red_a = ti.field(ti.f32, nb); self._red_b = ti.field(ti.f32, nb)
         # sinks
@@ -160,15 +166,16 @@ class PBFSolver:
         removed = n - n_alive
         p.n = n = n_alive
         self._tick("sort")
-        max_nbr = self.grid.build(self.xp, p.h, n)
+        max_nbr = self.grid.build(self.xp, p.h, n, self.active)
         self._tick("neighbours")
+        n_solved = max(n - self.n_inactive, 1)
         rho0 = self.table.rest_density
         it = 0
         err_mean = err_max = 0.0
         while True:
             # λ pass: density and error of the positions after `it` corrections
             self._k_lambda(n, rho0, self.s_ref0, self.h0, cfg.relaxation, self.b.n_planes, self.b.n_boxes)
-            err_mean, err_max = self._reduce_err(n)
+            err_mean, err_max = self._reduce_err(n, n_solved)
             converged = err_mean <= cfg.density_tolerance
             if it >= cfg.max_iterations or (converged and it >= cfg.min_iterations):
                 break
@@ -182,6 +189,10 @@ class PBFSolver:
                 break
         self._tick("iterations")
         self._k_velocity(n, 1.0 / dt)
+        if self.n_inactive:
+            # Alg. 3 l. 13-15: solved velocities to the grid, grid velocities to the others
+            self.passive.splat(n, self.p.x, self.p.v, self.p.m, self.p.level, self.active, 1)
+            self._k_passive(n, dt, self.b.n_planes, self.b.n_boxes)
         ghat = g / max(float(np.linalg.norm(g)), 1e-12)
         self._k_vorticity_xsph(n, dt, cfg.vorticity_epsilon, cfg.xsph_c, rho0, cfg.wall_friction,
                                ghat[0], ghat[1], ghat[2], self.b.n_planes, self.b.n_boxes)
@@ -198,6 +209,7 @@ class PBFSolver:
         n = p.n
         if n == 0 or iterations <= 0:
             return 0.0
+        self.set_active(None)                                  # relaxation moves every particle
         self._k_predict(n, 0.0, 0.0, 0.0, 0.0, 0)            # x* = x, v unchanged, no sinks
         # split children can land inside a solid: move them out here, where it costs no velocity
         self._k_project(n, self.b.n_planes, self.b.n_boxes)
@@ -211,7 +223,7 @@ class PBFSolver:
         err = 0.0
         for _ in range(iterations):
             self._k_lambda(n, rho0, self.s_ref0, self.h0, self.cfg.relaxation, self.b.n_planes, self.b.n_boxes)
-            err, err_max = self._reduce_err(n)
+            err, err_max = self._reduce_err(n, n)
             # the overlaps are local: judge them by the largest compression, not the mean
             if err_max <= 10 * self.cfg.density_tolerance:
                 break
@@ -219,6 +231,22 @@ class PBFSolver:
             self._k_apply(n, self.b.n_planes, self.b.n_boxes)
         self._k_commit_positions(n)
         return err
+
+    def set_active(self, mask: np.ndarray | None) -> None:
+        """Alg. 3's activation toggle for the next substeps: ``mask`` (n,) bool/int, nonzero =
+        solved; None = all solved. Inactive particles need ``passive`` (the temporal grids)."""
+        n = self.p.n
+        if mask is None:
+            if self.n_inactive:
+                self.active.fill(1)
+            self.n_inactive = 0
+            return
+        m = np.ones(self.p.capacity, np.int32)
+        m[:n] = np.asarray(mask).reshape(-1)[:n] != 0
+        self.n_inactive = int(n - m[:n].sum())
+        if self.n_inactive and self.passive is None:
+            raise ValueError("set_active: inactive particles need a passive velocity source (solver.passive)")
+        self.active.from_numpy(m)
 
     @ti.kernel
     def _k_project(self, n: ti.i32, n_planes: ti.i32, n_boxes: ti.i32):
@@ -244,13 +272,14 @@ class PBFSolver:
         dt = (-a + np.sqrt(a * a + 4 * b * c)) / (2 * b) if b > 0 else c / max(a, 1e-12)
         return float(min(dt, self.cfg.max_dt, remaining))
 
-    def _reduce_err(self, n: int) -> tuple[float, float]:
+    def _reduce_err(self, n: int, n_solved: int) -> tuple[float, float]:
+        """Mean compression over the ``n_solved`` solved particles (inactive ones report 0) and the max."""
         if n == 0:
             return 0.0, 0.0
         nb = (n + RED_BLOCK - 1) // RED_BLOCK
         self._k_reduce_err(n, nb)
         s = self._red_a.to_numpy()[:nb].astype(np.float64)
-        return float(s.sum() / n), float(self._red_b.to_numpy()[:nb].max())
+        return float(s.sum() / max(n_solved, 1)), float(self._red_b.to_numpy()[:nb].max())
 
     def total_mass(self) -> float:
         """Σ m_i over live particles, summed in float64 on the host (float32 block sums of mixed
@@ -291,7 +320,7 @@ class PBFSolver:
             o = self.grid.order[i]
             self._sx[i] = self.p.x[o]; self._sv[i] = self.p.v[o]; self._sxp[i] = self.xp[o]
             self._sm[i] = self.p.m[o]; self._sr[i] = self.p.r[o]; self._sh[i] = self.p.h[o]
-            self._sl[i] = self.p.level[o]; self._sp[i] = self.p.pid[o]
+            self._sl[i] = self.p.level[o]; self._sp[i] = self.p.pid[o]; self._sa[i] = self.active[o]
             self.lam[i] = self.wabs[o]  # λ is free until the first λ pass: use it as scratch
 
     @ti.kernel
@@ -299,7 +328,7 @@ class PBFSolver:
         for i in range(n):
             self.p.x[i] = self._sx[i]; self.p.v[i] = self._sv[i]; self.xp[i] = self._sxp[i]
             self.p.m[i] = self._sm[i]; self.p.r[i] = self._sr[i]; self.p.h[i] = self._sh[i]
-            self.p.level[i] = self._sl[i]; self.p.pid[i] = self._sp[i]
+            self.p.level[i] = self._sl[i]; self.p.pid[i] = self._sp[i]; self.active[i] = self._sa[i]
             self.wabs[i] = self.lam[i]
 
     @ti.kernel
@@ -307,6 +336,11 @@ class PBFSolver:
                   n_planes: ti.i32, n_boxes: ti.i32):
         inv_rho0 = 1.0 / rho0
         for i in range(n):
+            if self.active[i] == 0:    # not solved (Alg. 3): no λ, no error; ρ0 for its volume
+                self.rho[i] = rho0
+                self.err[i] = 0.0
+                self.lam[i] = 0.0
+                continue
             xi = self.xp[i]
             hi = self.p.h[i]
             ihi = 1.0 / hi
@@ -341,6 +375,9 @@ class PBFSolver:
         inv_rho0 = 1.0 / rho0
         inv_wdq = 1.0 / (1.0 - dq * dq)
         for i in range(n):
+            if self.active[i] == 0:
+                self.dx[i] = ti.Vector([0.0, 0.0, 0.0])
+                continue
             xi = self.xp[i]
             hi = self.p.h[i]
             ihi = 1.0 / hi
@@ -394,6 +431,10 @@ class PBFSolver:
         The location vector N = η/|η|, η = ∇|ω|, uses the neighbours' |ω| of the previous
         substep (stored in ``wabs``), which saves a second neighbour pass (NOTES.md)."""
         for i in range(n):
+            if self.active[i] == 0:    # grid velocity, kept as it is (Alg. 3 l. 15)
+                self.v2[i] = self.p.v[i]
+                self.omega[i] = ti.Vector([0.0, 0.0, 0.0])
+                continue
             vi = self.p.v[i]; xi = self.xp[i]; hi = self.p.h[i]; ihi = 1.0 / hi
             wprev = self.wabs[i]
             w = ti.Vector([0.0, 0.0, 0.0])
@@ -420,6 +461,18 @@ class PBFSolver:
             if k_wall > 0.0:
                 vnew = self.b.friction(xi, vnew, hi, k_wall * dt, ti.Vector([gx, gy, gz]), n_planes, n_boxes)
             self.v2[i] = vnew
+
+    @ti.kernel
+    def _k_passive(self, n: ti.i32, dt: ti.f32, n_planes: ti.i32, n_boxes: ti.i32):
+        """Alg. 3 l. 15: an inactive particle takes the grid velocity at its position and level
+        (its own velocity, gravity included, where the grid has no data) and moves with it."""
+        for i in range(n):
+            if self.active[i] == 0:
+                v, ok = self.passive.sample(self.p.x[i], self.p.level[i])
+                if ok == 0:
+                    v = self.p.v[i]
+                self.p.v[i] = v
+                self.xp[i] = self.b.project(self.p.x[i] + dt * v, self._wall_eps(i), n_planes, n_boxes)
 
     @ti.kernel
     def _k_finish(self, n: ti.i32):
@@ -482,3 +535,4 @@ class PBFSolver:
             self.p.m[i] = m; self.p.r[i] = r; self.p.h[i] = h
             self.p.level[i] = level
             self.p.pid[i] = pid0 + k
+            self.active[i] = 1

@@ -16,7 +16,7 @@ import numpy as np
 
 PAPER_A = 23.68
 PAPER_B = 0.02
-DEFAULT_WINDOW = 30   # frames: half a second at 60 fps (see docs/decisions/ptpe-window.md)
+DEFAULT_WINDOW = 30   # frames: half a second at 60 fps (see docs/decisions/temporal-clock.md)
 
 
 def tau(mu, delta, a: float = PAPER_A, b: float = PAPER_B):

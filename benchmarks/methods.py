@@ -1,0 +1,124 @@
+"""Methods benchmark: the compared conditions side by side on one scene and n*.
+
+    python benchmarks/methods.py --scene single-dam --n-star 4000 --frames 200
+    python benchmarks/methods.py --scene faucet --n-star 8000 --methods vip,vip-tsp --temporal clock.toml
+    python benchmarks/methods.py --calibrate benchmarks/results/clock-cpu.toml   # fit the model clock here
+
+Per method: particles (mean ± std over frames), wall ms per frame (median; frame 1, the JIT
+compile, excluded), the adaptivity's share, the model clock's ms, fps mean and standard
+deviation and PTPE tau (Eq. 11) on the wall and on the model clock, the active fraction
+(vip-tsp). Each method runs in its own process, one after the other on this machine.
+``--calibrate FILE`` fits the model clock (ms = c0 + c1 solved + c2 particles) to the wall
+times of all the runs by least squares and writes it as a ``[temporal]`` TOML for --temporal.
+Not a test: it prints a table and writes JSON.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+
+
+def measure(scene: str, n_star: int, method: str, frames: int, temporal: str | None, arch: str) -> dict:
+    from vipfluid import Simulation, backend
+    from vipfluid.cli import frame_rate_stats, load_temporal
+    backend.init(arch)
+    sim = Simulation(scene, n_star=n_star, method=method, arch=arch, temporal=load_temporal(temporal))
+    stats = [sim.step() for _ in range(frames)]
+    cfg = sim.temporal_cfg
+    st = stats[1:]
+    solved = [round(s.particles * s.active_fraction) for s in st]
+    return {
+        "scene": scene, "method": method, "n_star": n_star, "arch": sim.arch, "frames": frames,
+        "particles_mean": float(np.mean([s.particles for s in st])), "particles_std": float(np.std([s.particles for s in st])),
+        "wall_ms_median": float(np.median([s.wall_ms for s in st])), "wall_ms_mean": float(np.mean([s.wall_ms for s in st])),
+        "adapt_ms_median": float(np.median([s.adapt_ms for s in st])),
+        "model_ms_mean": float(np.mean([cfg.clock_ms(a, s.particles) for a, s in zip(solved, st)])),
+        "wall": frame_rate_stats([s.wall_ms for s in st], cfg.ptpe_a, cfg.ptpe_b),
+        "model": frame_rate_stats([cfg.clock_ms(a, s.particles) for a, s in zip(solved, st)], cfg.ptpe_a, cfg.ptpe_b),
+        "clock": cfg.clock,
+        "tau_window_mean": float(np.mean([s.tau for s in st if np.isfinite(s.tau)] or [np.nan])),
+        "active_fraction_mean": float(np.mean([s.active_fraction for s in st])),
+        "substeps_mean": float(np.mean([s.substeps for s in st])),
+        "density_error_mean": float(np.mean([s.density_error for s in st])),
+        "samples": [[s.wall_ms, a, s.particles] for a, s in zip(solved, st)],
+    }
+
+
+def table(rows: list[dict]) -> str:
+    out = ["| method | particles | wall ms/frame (median) | adapt ms | substeps | active | model ms | "
+           "fps / δ / τ (wall) | fps / δ / τ (model) | τ window mean (run clock) |", "|---|---|---|---|---|---|---|---|---|---|"]
+    f = lambda d: f"{d['fps_mean']:.2f} / {d['fps_std']:.2f} / {d['tau']:.2f}" if d["fps_mean"] is not None else "–"
+    for r in rows:
+        out.append(f"| {r['method']} | {r['particles_mean']:,.0f} ± {r['particles_std']:,.0f} | {r['wall_ms_median']:.0f} | "
+                   f"{r['adapt_ms_median']:.0f} | {r['substeps_mean']:.1f} | {r['active_fraction_mean']:.3f} | "
+                   f"{r['model_ms_mean']:.1f} | {f(r['wall'])} | {f(r['model'])} | {r['tau_window_mean']:.2f} ({r['clock']}) |")
+    return "\n".join(out)
+
+
+def calibrate(rows: list[dict]) -> dict:
+    """Least squares of wall ms = c0 + c1 solved + c2 particles over every timed frame."""
+    s = np.array([x for r in rows for x in r["samples"]], float)
+    A = np.stack([np.ones(len(s)), s[:, 1], s[:, 2]], 1)
+    c, *_ = np.linalg.lstsq(A, s[:, 0], rcond=None)
+    c = np.maximum(c, 0.0)
+    resid = s[:, 0] - A @ c
+    return {"clock_c0_ms": float(c[0]), "clock_c1_us": float(c[1] * 1e3), "clock_c2_us": float(c[2] * 1e3),
+            "rms_ms": float(np.sqrt(np.mean(resid ** 2))), "frames": len(s)}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scene", default="single-dam")
+    ap.add_argument("--n-star", type=int, default=4000)
+    ap.add_argument("--methods", default="lores,fovfluid,vip,vip-tsp,hires")
+    ap.add_argument("--frames", type=int, default=200)
+    ap.add_argument("--temporal", default=None, help="TOML with temporal settings for every run")
+    ap.add_argument("--arch", default="cpu")
+    ap.add_argument("--json", default=str(HERE / "results" / "methods.json"))
+    ap.add_argument("--calibrate", default=None, metavar="FILE", help="fit the model clock and write it here")
+    ap.add_argument("--one", action="store_true", help=argparse.SUPPRESS)
+    a = ap.parse_args(argv)
+    if a.one:
+        print(json.dumps(measure(a.scene, a.n_star, a.methods, a.frames, a.temporal, a.arch)))
+        return 0
+    rows = []
+    for m in a.methods.split(","):
+        cmd = [sys.executable, __file__, "--one", "--scene", a.scene, "--n-star", str(a.n_star), "--methods", m,
+               "--frames", str(a.frames), "--arch", a.arch] + (["--temporal", a.temporal] if a.temporal else [])
+        r = subprocess.run(cmd, capture_output=True, text=True)
+        if r.returncode != 0:
+            print(f"{m}: failed\n{r.stderr[-2000:]}", file=sys.stderr)
+            continue
+        rows.append(json.loads(r.stdout.strip().splitlines()[-1]))
+        print(f"  done: {m} ({rows[-1]['particles_mean']:,.0f} particles)", file=sys.stderr)
+    from vipfluid.io import machine_info, write_json_atomic
+    info = machine_info()
+    print(f"\nmethods benchmark, scene {a.scene}, n* {a.n_star}, {a.frames} frames, arch {a.arch}, "
+          f"{info.get('cpu_model', '?')}, {os.environ.get('VIPFLUID_THREADS') or info['cpu_count']} threads\n")
+    print(table(rows))
+    out = {"machine": info, "args": vars(a), "results": [{k: v for k, v in r.items() if k != "samples"} for r in rows]}
+    if a.calibrate and rows:
+        c = calibrate(rows)
+        Path(a.calibrate).parent.mkdir(parents=True, exist_ok=True)
+        Path(a.calibrate).write_text(
+            f"# model clock fitted by benchmarks/methods.py on {info.get('cpu_model', '?')} ({a.arch}), "
+            f"{c['frames']} frames, rms {c['rms_ms']:.1f} ms\n[temporal]\nclock = \"model\"\n"
+            f"clock_c0_ms = {c['clock_c0_ms']:.4f}\nclock_c1_us = {c['clock_c1_us']:.5f}\nclock_c2_us = {c['clock_c2_us']:.5f}\n")
+        out["calibration"] = c
+        print(f"\nmodel clock: {c['clock_c0_ms']:.2f} ms + {c['clock_c1_us']:.4f} us/solved + {c['clock_c2_us']:.4f} us/particle"
+              f" (rms {c['rms_ms']:.1f} ms over {c['frames']} frames); wrote {a.calibrate}")
+    write_json_atomic(Path(a.json), out)
+    print(f"\nwrote {a.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

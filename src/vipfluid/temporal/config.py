@@ -1,0 +1,56 @@
+"""Typed, validated settings of the temporal acceleration (§4, Eq. 11-14, Alg. 3).
+
+Readings of the paper's open points: docs/decisions/temporal-*.md.
+"""
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import Field
+
+from ..config import _Strict, validate
+from .ptpe import DEFAULT_WINDOW, PAPER_A, PAPER_B
+
+# The default model clock: a least-squares line through the paper's Table 2 LoRes and HiRes
+# frame times (12 points, RTX 3080 Ti), 15.46 ms + 0.151 us per particle, split 2:1 between
+# solved particles and all particles (our CPU profile: the solver is ~2/3 of a vip frame and
+# the rest, G-buffer, saliency, split/merge, sort, is paid for every particle).
+PAPER_GPU_CLOCK = {"clock_c0_ms": 15.46, "clock_c1_us": 0.1005, "clock_c2_us": 0.0503}
+
+
+class TemporalConfig(_Strict):
+    """Temporal acceleration settings (the ``[temporal]`` table of a scene or a --temporal file)."""
+
+    controller: Literal["ptpe", "off"] = "ptpe"
+    """``ptpe``: Alg. 3 switches on when Eq. 11's tau < 0; ``off``: every frame is a plain vip frame."""
+    window: Annotated[int, Field(ge=2, le=10_000)] = DEFAULT_WINDOW
+    """Frames in the sliding window of the frame-rate mean mu and standard deviation delta."""
+    ptpe_a: Annotated[float, Field(gt=0.0, le=1.0e3)] = PAPER_A
+    """Eq. 11's a (fps): the paper's PTPE@4.0 fit."""
+    ptpe_b: Annotated[float, Field(gt=0.0, le=1.0)] = PAPER_B
+    """Eq. 11's b (1/fps)."""
+    grid: tuple[Annotated[int, Field(ge=1, le=256)], Annotated[int, Field(ge=1, le=256)],
+                Annotated[int, Field(ge=1, le=256)]] = (10, 10, 10)
+    """Cells of the coarse velocity / kinetic-energy grids over the domain (§4.3: 10 x 10 x 10)."""
+    clock: Literal["model", "wall"] = "model"
+    """Frame clock feeding Eq. 11: ``model`` (deterministic cost model below) or ``wall`` (measured)."""
+    clock_c0_ms: Annotated[float, Field(ge=0.0, le=1.0e6)] = PAPER_GPU_CLOCK["clock_c0_ms"]
+    """Model clock: fixed cost per frame (ms)."""
+    clock_c1_us: Annotated[float, Field(ge=0.0, le=1.0e6)] = PAPER_GPU_CLOCK["clock_c1_us"]
+    """Model clock: cost per solved (active) particle (us)."""
+    clock_c2_us: Annotated[float, Field(ge=0.0, le=1.0e6)] = PAPER_GPU_CLOCK["clock_c2_us"]
+    """Model clock: cost per live particle, solved or not (us)."""
+    importance_percentile: Annotated[float, Field(gt=0.5, le=1.0)] = 0.95
+    """normalize(F_pim) of Alg. 3 l. 8: F_pim over this quantile of the live particles, clamped to 1."""
+    eps_v: Annotated[float, Field(gt=0.0, le=100.0)] = 0.1
+    """epsilon of Eq. 13-14's velocity ratios (m/s)."""
+    eps_e: Annotated[float, Field(gt=0.0, le=1.0)] = 0.01
+    """epsilon of Eq. 14's energy ratio, relative to the mean kinetic energy of the occupied cells."""
+
+    @classmethod
+    def from_dict(cls, data: dict | None, source: str = "temporal") -> "TemporalConfig":
+        return validate(cls, dict(data or {}), source)
+
+    def clock_ms(self, solved: int, total: int) -> float:
+        """The model clock's frame time (ms)."""
+        return self.clock_c0_ms + 1e-3 * (self.clock_c1_us * solved + self.clock_c2_us * total)

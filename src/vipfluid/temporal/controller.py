@@ -1,0 +1,96 @@
+"""Alg. 3 driven by Eq. 11: the frame clock, the PTPE window and the activation toggle.
+
+Per frame (``Simulation.step`` for ``vip-tsp``)::
+
+    adapt:  targets of last frame's inactive particles never finer than their level (l. 16)
+    begin:  tau from the window; tau >= 0: every particle solved (l. 1-7, the plain vip frame);
+            tau < 0: beta = exp(2 b tau), p_i from F_pim (Eq. 12-14), active set sampled (l. 8-9)
+    solve:  PBF on the active set; the others move with the grid velocity (l. 10-15, pbf.py)
+    end:    grids downsampled (l. 4-5, 13, 17), the frame's clock time pushed to the window
+"""
+
+import math
+
+import numpy as np
+import taichi as ti
+
+from .config import TemporalConfig
+from .grids import CoarseGrid
+from .importance import activation_probability, cell_importance, importance, sample_active
+from .ptpe import FrameRateWindow
+
+
+@ti.kernel
+def _k_copy_f32(n: ti.i32, src: ti.template(), dst: ti.template()):
+    for i in range(n):
+        dst[i] = src[i]
+
+
+@ti.kernel
+def _k_pause_splits(n: ti.i32, active: ti.template(), level: ti.template(), target: ti.template()):
+    for i in range(n):
+        if active[i] == 0:
+            target[i] = ti.max(target[i], level[i])
+
+
+class FrameClock:
+    """The time of one frame as the controller sees it: ``wall`` (measured) or ``model``
+    (``TemporalConfig.clock_ms``, deterministic); with the window of Eq. 11 over it."""
+
+    def __init__(self, cfg: TemporalConfig):
+        self.cfg = cfg
+        self.window = FrameRateWindow(cfg.window, cfg.ptpe_a, cfg.ptpe_b)
+
+    def frame_ms(self, wall_ms: float, solved: int, total: int) -> float:
+        return float(wall_ms) if self.cfg.clock == "wall" else self.cfg.clock_ms(solved, total)
+
+    def push(self, ms: float) -> None:
+        self.window.push(max(ms, 1e-6))
+
+
+class TemporalController:
+    """Owns the coarse grids and the activation toggle of one simulation (method ``vip-tsp``)."""
+
+    def __init__(self, cfg: TemporalConfig, particles, solver, adapt, table, lo, hi, seed: int):
+        self.cfg = cfg
+        self.p, self.solver, self.adapt, self.table = particles, solver, adapt, table
+        self.seed = int(seed)
+        self.grid = CoarseGrid(lo, hi, cfg.grid, table.n_levels)
+        solver.passive = self.grid
+        self.m_star = float(table.m_star)
+        self.frame = 0
+        self.last: dict = {"tau": math.inf, "beta": 1.0, "active_fraction": 1.0, "p_mean": 1.0}
+
+    def carry_saliency(self, s_field, n: int) -> None:
+        """s of this frame into the particles' carried scalar (it follows split and merge)."""
+        if n:
+            _k_copy_f32(n, s_field, self.adapt.carry)
+
+    def pause_splits(self, target, n: int) -> None:
+        """Alg. 3 l. 16: last frame's inactive particles do not split in this frame."""
+        if n and self.solver.n_inactive:
+            _k_pause_splits(n, self.solver.active, self.p.level, target)
+
+    def begin_frame(self, tau: float) -> dict:
+        """Choose this frame's active set from tau (Eq. 11) and return tau, beta, p_mean."""
+        cfg, n = self.cfg, self.p.n
+        self.frame += 1
+        if cfg.controller == "off" or not tau < 0 or n == 0:
+            self.solver.set_active(None)
+            self.last = {"tau": tau, "beta": 1.0, "active_fraction": 1.0, "p_mean": 1.0}
+            return self.last
+        b = math.exp(2.0 * cfg.ptpe_b * tau)                      # Alg. 3 l. 8
+        d = self.p.numpy()
+        s = self.adapt.carry.to_numpy()[:n]
+        imp = cell_importance(self.grid.numpy(), cfg.eps_v, cfg.eps_e)
+        F = importance(d["x"], d["level"], d["m"], s, self.m_star, self.grid, imp)
+        p = activation_probability(F, b, cfg.importance_percentile)
+        act = sample_active(p, self.seed, self.frame)            # Alg. 3 l. 9
+        self.solver.set_active(act)
+        self.last = {"tau": tau, "beta": b, "active_fraction": float(act.mean()), "p_mean": float(p.mean())}
+        return self.last
+
+    def end_frame(self) -> None:
+        """Downsample the solved velocities and every particle's kinetic energy (l. 4-5, 13, 17)."""
+        p = self.p
+        self.grid.splat(p.n, p.x, p.v, p.m, p.level, self.solver.active, 1)

@@ -1,0 +1,162 @@
+"""Temporal acceleration (§4): PTPE (Eq. 11), coarse grids (§4.3), F_pim (Eq. 12-14), Alg. 3."""
+import math
+
+import numpy as np
+import pytest
+
+from vipfluid import Simulation
+from vipfluid.config import ConfigError
+from vipfluid.temporal import FrameRateWindow, TemporalConfig, beta, contour_mu, tau
+from vipfluid.temporal.importance import activation_probability, cell_importance, sample_active
+
+
+def test_beta_matches_the_papers_worked_values():
+    assert round(beta(-1.0), 2) == 0.96 and round(beta(-10.0), 2) == 0.67
+    assert beta(0.0) == 1.0 and beta(5.0) == 1.0
+    np.testing.assert_allclose(beta(np.array([-1.0, 2.0])), [math.exp(-0.04), 1.0])
+
+
+def test_tau_and_its_contour():
+    assert tau(30.0, 0.0) == pytest.approx(30.0 - 23.68)
+    assert tau(contour_mu(12.0), 12.0) == pytest.approx(0.0, abs=1e-12)
+    # Table 2, SingleDam@16k LoRes: 18.1 ms (55.2 fps), delta 6.4 -> tau 28.34
+    assert tau(1000 / 18.1, 6.4) == pytest.approx(28.34, abs=0.05)
+
+
+def test_frame_rate_window():
+    w = FrameRateWindow(window=4)
+    assert w.state().tau == math.inf
+    for ms in (10.0, 20.0, 10.0, 20.0, 40.0):
+        w.push(ms)
+    fps = np.array([50.0, 100.0, 50.0, 25.0])     # the last four frames
+    st = w.state()
+    assert st.frames == 4 and st.mu == pytest.approx(fps.mean()) and st.delta == pytest.approx(fps.std())
+    assert st.tau == pytest.approx(tau(fps.mean(), fps.std()))
+    with pytest.raises(ValueError, match="frame time"):
+        w.push(0.0)
+
+
+def test_config_errors_are_one_line():
+    for bad, field in [({"window": 1}, "window"), ({"clock": "gpu"}, "clock"), ({"grid": [10, 0, 10]}, "grid"),
+                       ({"ptpe_b": -1}, "ptpe_b"), ({"nope": 1}, "nope")]:
+        with pytest.raises(ConfigError) as e:
+            TemporalConfig.from_dict(bad)
+        assert field in str(e.value) and "\n" not in str(e.value)
+
+
+def test_grid_down_and_upsampling_of_a_uniform_field_is_exact(rng):
+    import taichi as ti
+    from vipfluid.temporal.grids import CoarseGrid
+    g = CoarseGrid((0, 0, 0), (1, 2, 1), (4, 5, 3), 4)
+    n = 2000
+    x = ti.Vector.field(3, ti.f32, n); v = ti.Vector.field(3, ti.f32, n)
+    m = ti.field(ti.f32, n); lv = ti.field(ti.i32, n); act = ti.field(ti.i32, n)
+    L = rng.integers(0, 4, n)
+    x.from_numpy((rng.random((n, 3)) * [1, 2, 1]).astype(np.float32))
+    u = np.array([0.3, -1.7, 0.05], np.float32)
+    v.from_numpy(np.tile(u, (n, 1)))
+    m.from_numpy((2.0 ** L * 1.3e-3).astype(np.float32)); lv.from_numpy(L.astype(np.int32))
+    act.from_numpy((rng.random(n) < 0.5).astype(np.int32))
+    g.splat(n, x, v, m, lv, act, 1)
+    q = rng.random((500, 3)) * [1.4, 2.4, 1.4] - 0.2       # inside, on faces and outside
+    out, ok = g.sample_numpy(q, rng.integers(0, 4, 500))
+    assert ok.all()
+    np.testing.assert_allclose(out, np.tile(u, (500, 1)), rtol=1e-6, atol=1e-7)   # f32 rounding only
+    d = g.numpy()
+    ek = 0.5 * m.to_numpy().astype(np.float64) * float(u @ u)
+    assert d["Ek"].sum() == pytest.approx(ek.sum(), rel=1e-5)       # E_k from every particle
+    # V from the solved particles only: a cell whose solved particles all move differs
+    v2 = np.tile(u, (n, 1)); v2[act.to_numpy() == 0] = 0.0
+    v.from_numpy(v2)
+    g.splat(n, x, v, m, lv, act, 1)
+    out, _ = g.sample_numpy(q, rng.integers(0, 4, 500))
+    np.testing.assert_allclose(out, np.tile(u, (500, 1)), rtol=1e-6, atol=1e-7)
+    # an empty grid has nothing to give
+    g.splat(0, x, v, m, lv, act, 1)
+    assert not g.sample_numpy(q[:5], np.zeros(5, int))[1].any()
+
+
+def _grids(V):
+    L, gz, gy, gx, _ = V.shape
+    return {"V": V, "has": np.ones((L, gz, gy, gx), np.int32), "Vall": V.mean(0),
+            "has_all": np.ones((gz, gy, gx), np.int32), "Ek": np.ones((gz, gy, gx))}
+
+
+def test_importance_terms():
+    L, g = 4, 6
+    uniform = np.tile(np.array([1.0, 0.0, 0.0]), (L, g, g, g, 1))
+    assert np.abs(cell_importance(_grids(uniform))).max() < 1e-12      # no variation at all
+    shear = uniform.copy()
+    shear[..., 0] = np.linspace(0, 2, g)[None, :, None, None]          # u_x varies along z
+    f = cell_importance(_grids(shear))
+    assert f.min() > 0
+    cross = uniform.copy()
+    cross[1] *= 3.0                                                    # level 1 disagrees
+    fc = cell_importance(_grids(cross))
+    assert fc[0].mean() > 0 and fc[0].mean() > 1e3 * abs(cell_importance(_grids(uniform))[0]).mean()
+    empty = _grids(shear)
+    empty["has_all"][0] = 0
+    assert (cell_importance(empty)[:, 0] == 0).all()
+
+
+def test_activation_probability_and_sampling():
+    rng = np.random.default_rng(5)
+    F = rng.exponential(size=20000)
+    b = beta(-10.0)
+    p = activation_probability(F, b)
+    assert p.min() >= b - 1e-12 and p.max() <= 1.0 and (p == 1.0).mean() == pytest.approx(0.05, abs=0.01)
+    act = sample_active(p, seed=3, frame=7)
+    sigma = math.sqrt(np.sum(p * (1 - p))) / len(p)
+    assert abs(act.mean() - p.mean()) < 4 * sigma
+    np.testing.assert_array_equal(act, sample_active(p, seed=3, frame=7))      # seeded
+    assert (activation_probability(np.zeros(10), b) == 1.0).all()
+
+
+def _run(method, frames, temporal=None, n_star=250):
+    sim = Simulation("single-dam", n_star=n_star, method=method, view_size=(160, 90), temporal=temporal)
+    out = []
+    for _ in range(frames):
+        s = sim.step()
+        out.append((s, dict(sim.tsp.last) if sim.tsp else None, int(sim.solver.grid.n_nbr.to_numpy()[:sim.particles.n].sum())))
+    return sim, out
+
+
+@pytest.fixture(scope="module")
+def runs():
+    """vip, vip-tsp with the controller off, and vip-tsp under a 200 ms model clock (5 fps:
+    tau ~ -18.7 from the second frame on, beta ~ 0.47), all from the same start."""
+    return {"vip": _run("vip", 25), "off": _run("vip-tsp", 25, {"controller": "off", "clock_c0_ms": 200.0}),
+            "on": _run("vip-tsp", 500, {"clock_c0_ms": 200.0})}
+
+
+def test_vip_tsp_with_the_controller_off_is_vip_bit_for_bit(runs):
+    (a, _), (b, rows) = runs["vip"], runs["off"]
+    assert all(r[0].tau < 0 for r in rows[3:]) and all(r[0].active_fraction == 1.0 for r in rows)
+    sa, sb = a.state(), b.state()
+    for k in ("x", "v", "m", "level", "pid"):
+        np.testing.assert_array_equal(sa[k], sb[k])
+
+
+def test_vip_tsp_accelerates_when_tau_is_negative(runs):
+    sim, rows = runs["on"]
+    stats = [r[0] for r in rows]
+    on = rows[2:]
+    assert all(r[0].tau < 0 and r[0].beta == pytest.approx(beta(r[0].tau)) for r in on)
+    # measured active fraction against the mean of p_i, over the run (binomial sampling error)
+    act = np.array([r[1]["active_fraction"] for r in on]); pm = np.array([r[1]["p_mean"] for r in on])
+    n = np.array([r[0].particles for r in on])
+    assert abs(act.mean() - pm.mean()) < 4 * math.sqrt(np.mean(pm * (1 - pm) / n) / len(on))
+    assert 0.45 < act.mean() < 0.95
+    # the solver's work (neighbour pairs it processes, per particle) drops in proportion
+    full, part = runs["off"][1][4:20], rows[4:20]
+    per = lambda rs: np.mean([r[2] / r[0].particles for r in rs])
+    frac = np.mean([r[1]["active_fraction"] for r in part])
+    assert per(part) / per(full) == pytest.approx(frac, rel=0.2)
+    masses = np.array([s.mass for s in stats])
+    assert np.max(np.abs(masses - sim.initial_mass)) / sim.initial_mass < 1e-6
+    st = sim.state()
+    assert np.isfinite(st["x"]).all() and np.isfinite(st["v"]).all() and sim.outside_domain() == 0
+    counts = np.array([s.particles for s in stats])
+    n0 = round(sim.initial_mass / float(sim.table.mass(3)))
+    assert counts.min() >= n0 and counts.max() <= 8 * n0
+    assert max(s.max_speed for s in stats) < 15.0
