@@ -91,7 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 # subcommands that live beside their code: each module has add_parser(sub) and run(args) -> int
-_COMMANDS = {"view": "vipfluid.viewer.cli", "study": "vipfluid.study.cli"}
+_COMMANDS = {"eval": "vipfluid.eval.cli", "view": "vipfluid.viewer.cli", "study": "vipfluid.study.cli"}
 
 
 def _command_module(module: str):

@@ -30,7 +30,7 @@ from ..config import ConfigError
 FRAME_COLUMNS = ["frame", "sim_time", "wall_ms", "particles", "mass", "density_error", "density_error_max",
                  "iterations", "substeps", "dt_min", "emitted", "removed", "max_neighbors", "max_speed", "render_ms",
                  "particles_per_level", "s_mean", "s_max", "f_a_mean", "f_m_mean", "f_T_mean", "splits", "merges",
-                 "adapt_ms", "warnings"]
+                 "adapt_ms", "clock", "clock_ms", "tau", "beta", "active_fraction", "warnings"]
 
 
 def _atomic(path: Path, write) -> None:

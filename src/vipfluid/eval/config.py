@@ -1,0 +1,72 @@
+"""Settings of ``vipfluid eval`` (§5.2): which runs, how long, and the quality protocol."""
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import Field, model_validator
+
+from ..config import ConfigError, _Strict, validate
+from ..methods import METHODS
+
+MethodName = Literal["lores", "fovfluid", "vip", "vip-tsp", "hires"]
+
+
+class EvalConfig(_Strict):
+    scenes: list[str] = ["single-dam", "jet-impact", "faucet"]
+    n_stars: list[Annotated[int, Field(ge=8, le=50_000_000)]] = [16000, 32000]
+    methods: list[MethodName] = ["lores", "fovfluid", "vip", "vip-tsp", "hires"]
+    frames: Annotated[int, Field(ge=2, le=100_000)] = 200
+    """Frames of every run from the initial state (Table 2, SSIM-cumul: the first 200 frames)."""
+    checkpoint: Annotated[int, Field(ge=1)] | None = None
+    """HiRes frame converted into each method's particles (Table 1, SSIM-static); default frames // 2."""
+    compare_after: Annotated[int, Field(ge=1, le=1000)] = 5
+    """Frames each method runs on from the checkpoint before its frame is compared (§5.2.1: 5)."""
+    width: Annotated[int, Field(ge=16, le=4096)] = 480
+    height: Annotated[int, Field(ge=16, le=4096)] = 270
+    figure_every: Annotated[int, Field(ge=1)] = 50
+    """Frame interval of the Figure 7-like image grids (the paper: 50)."""
+    fovea_deg: Annotated[float, Field(gt=0, lt=90)] = 7.5
+    """Radius of the foveal region of PSNR-fovea (§5.1: a 15° field)."""
+    seed: Annotated[int, Field(ge=0)] = 0
+    gaze: str = "center"
+    arch: Literal["cpu", "cuda", "vulkan", "auto"] = "cpu"
+    temporal: dict = Field(default_factory=dict)
+    """TemporalConfig overrides for every run (the default model clock models the paper's GPU)."""
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        ck = self.checkpoint_frame
+        if ck + self.compare_after > self.frames:
+            raise ValueError(f"checkpoint + compare_after ({ck} + {self.compare_after}) must not exceed frames ({self.frames})")
+        if "hires" not in self.methods:
+            raise ValueError("methods: hires is the reference and must be included")
+        return self
+
+    @property
+    def checkpoint_frame(self) -> int:
+        return self.checkpoint if self.checkpoint is not None else max(self.frames // 2, 1)
+
+    @property
+    def compare_frame(self) -> int:
+        return self.checkpoint_frame + self.compare_after
+
+
+PRESETS = {
+    "paper": {},
+    "quick": {"scenes": ["single-dam"], "n_stars": [500], "frames": 40, "checkpoint": 30, "width": 192,
+              "height": 108, "figure_every": 10},
+}
+
+
+def eval_config(preset: str = "paper", **overrides) -> EvalConfig:
+    """A preset with overrides (None values ignored); bad values raise a one-line ConfigError."""
+    if preset not in PRESETS:
+        raise ConfigError(f"preset: unknown preset {preset!r}; expected one of {', '.join(PRESETS)}")
+    data = {**PRESETS[preset], **{k: v for k, v in overrides.items() if v is not None}}
+    # methods in the paper's order, whatever order was asked
+    if "methods" in data:
+        bad = [m for m in data["methods"] if m not in METHODS]
+        if bad:
+            raise ConfigError(f"methods: unknown method {bad[0]!r}; expected some of {', '.join(METHODS)}")
+        data["methods"] = [m for m in METHODS if m in data["methods"]]
+    return validate(EvalConfig, data, "eval")

@@ -1,0 +1,170 @@
+"""One evaluation run: a (scene, n*, method) simulated from the initial state for ``frames``
+frames (Table 2, SSIM-cumul), then, for every method but HiRes, from HiRes's checkpoint for
+``compare_after`` frames (Table 1). Runs in its own process (``python -m vipfluid.eval.job
+SPEC.json``) so that every run starts with a fresh Taichi and its memory is returned.
+
+Writes into the job directory: result.json (last, atomically), figure frames (PNG), the compared
+frame (compare.png); HiRes also writes frames.npy (its rendered frames, the SSIM-cumul
+reference), checkpoint.npz, reference.png and saliency.npy/.png (the salient-region mask's source).
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .config import EvalConfig
+
+
+def _render(renderer, state, **kw) -> np.ndarray:
+    return renderer.render(state["x"], state["r"], level=state.get("level"), **kw)
+
+
+def reference_saliency(sim, width: int, height: int, gaze_sample) -> np.ndarray:
+    """The HiRes state's saliency per pixel, (H, W) float, NaN where no fluid is seen: the full
+    model (Eq. 1-9) on the particles, looked up through the G-buffer's particle id."""
+    from ..render.scene_view import camera_for, renderer_for
+    from ..saliency import SaliencyConfig, SaliencyModel
+    p, n, N = sim.particles, sim.particles.n, sim.cfg.n_levels
+    cam = camera_for(sim.scene, width, height)
+    gb = renderer_for(sim.scene, "normal", False, width, height, N, share_buffers=False)
+    gb.render_fields(p.x, p.r, n=n, level=p.level)
+    model = SaliencyModel(SaliencyConfig(n_levels=N), sim.capacity, sim.scene.domain.min, sim.scene.domain.max,
+                          sim.table)
+    model.set_level_range(0, N - 1)
+    model.compute(p, n, sim.solver.rho, gb.gbuffer, cam, gaze_sample)
+    s = model.s.to_numpy()[:n]
+    pid = gb.gbuffer.particle_id.to_numpy()
+    return np.where(pid >= 0, s[np.clip(pid, 0, max(n - 1, 0))], np.nan).astype(np.float32)
+
+
+def quality(ref: np.ndarray, img: np.ndarray, saliency: np.ndarray, gaze_px, fovea_px: float) -> dict:
+    """Table 1's metrics of ``img`` against ``ref`` (uint8 RGB)."""
+    from ..metrics import foveal_mask, psnr, salient_mask, ssim
+    out, capped = {}, []
+    masks = {"fovea": foveal_mask(ref.shape[:2], gaze_px, fovea_px), "salient": salient_mask(saliency), "overall": None}
+    for k, m in masks.items():
+        r = psnr(ref, img, mask=m)
+        out[f"psnr_{k}"] = r.value
+        if r.capped:
+            capped.append(f"psnr_{k}")
+    out["ssim_static"] = ssim(ref, img)
+    out["capped"] = capped
+    out["mask_pixels"] = {k: int(m.sum()) for k, m in masks.items() if m is not None}
+    return out
+
+
+def run(spec: dict) -> dict:
+    from .. import backend
+    from ..gaze import gaze_from_spec
+    from ..io.output import write_json_atomic
+    from ..metrics import fovea_radius_px, ssim
+    from ..render.io import write_png
+    from ..render.scene_view import camera_for, renderer_for
+    from ..simulation import Simulation
+
+    cfg = EvalConfig.model_validate(spec["config"])
+    scene, n_star, method = spec["scene"], int(spec["n_star"]), spec["method"]
+    out, ref_dir = Path(spec["dir"]), Path(spec["reference_dir"])
+    out.mkdir(parents=True, exist_ok=True)
+    backend.init(cfg.arch)
+    is_ref = method == "hires"
+    W, H = cfg.width, cfg.height
+    capacity = None
+    if not is_ref:
+        ck = np.load(ref_dir / "checkpoint.npz")
+        capacity = int(len(ck["x"]) * 1.25) + 1024
+    sim = Simulation(scene, n_star=n_star, method=method, seed=cfg.seed, arch=cfg.arch, gaze=cfg.gaze,
+                     view_size=(W, H), temporal=cfg.temporal, capacity=capacity)
+    sim.keep_saliency = sim.method.policy == "vip"
+    N = sim.cfg.n_levels
+    shaded = renderer_for(sim.scene, "shaded", False, W, H, N)
+    level_r = renderer_for(sim.scene, "level", False, W, H, N)
+    scalar_r = renderer_for(sim.scene, "scalar", False, W, H, N, scalar_range=(0.0, 1.0))
+    cam = camera_for(sim.scene, W, H)
+    gaze = gaze_from_spec(cfg.gaze, cam)
+    fig_frames = set(range(cfg.figure_every, cfg.frames + 1, cfg.figure_every))
+    ref_frames = None
+    if is_ref:
+        ref_frames = np.lib.format.open_memmap(out / "frames.npy", mode="w+", dtype=np.uint8, shape=(cfg.frames, H, W, 3))
+    else:
+        ref_frames = np.load(ref_dir / "frames.npy", mmap_mode="r")
+    rows, ssims = [], []
+    t0 = time.perf_counter()
+    for k in range(1, cfg.frames + 1):
+        st = sim.step()
+        rows.append(st.row())
+        state = sim.state()
+        img = _render(shaded, state)
+        if is_ref:
+            ref_frames[k - 1] = img
+        else:
+            ssims.append(ssim(ref_frames[k - 1], img))
+        if k in fig_frames:
+            write_png(out / f"shaded_{k:05d}.png", img)
+            if sim.method.policy == "vip" and sim.last_saliency is not None:
+                s = sim.last_saliency
+                write_png(out / f"saliency_{k:05d}.png", scalar_r.render(s["x"], s["r"], scalar=s["s"]))
+            write_png(out / f"level_{k:05d}.png", _render(level_r, state))
+        if is_ref and k == cfg.checkpoint_frame:
+            np.savez(out / "checkpoint.npz", time=sim.time, frame=sim.frame, **{key: state[key] for key in ("x", "v", "level")})
+        if is_ref and k == cfg.compare_frame:
+            gs = gaze.sample(sim.time, cam)
+            sal = reference_saliency(sim, W, H, gs)
+            np.save(out / "saliency.npy", sal)
+            write_png(out / "saliency.png", _saliency_png(sal))
+            write_png(out / "reference.png", img)
+            write_json_atomic(out / "reference.json", {"gaze_uv": [float(u) for u in gs.uv], "time": sim.time})
+    run_s = time.perf_counter() - t0
+    if is_ref:
+        ref_frames.flush()
+    # ---- Table 1: from the HiRes checkpoint, compare_after frames on
+    ref_img = _read_png(ref_dir / "reference.png")
+    ref_meta = json.loads((ref_dir / "reference.json").read_text())
+    gaze_px = (ref_meta["gaze_uv"][0] * W, ref_meta["gaze_uv"][1] * H)
+    fovea_px = fovea_radius_px(cam.fov_y_deg, H, cfg.fovea_deg)
+    sal = np.load(ref_dir / "saliency.npy")
+    conversion = None
+    if is_ref:
+        img = ref_img                     # HiRes against itself: the metric's sanity check (capped)
+    else:
+        ck = np.load(ref_dir / "checkpoint.npz")
+        conversion = sim.load_state({k: ck[k] for k in ("x", "v", "level")}, float(ck["time"]), int(ck["frame"]))
+        for _ in range(cfg.compare_after):
+            sim.step()
+        img = _render(shaded, sim.state())
+    write_png(out / "compare.png", img)
+    q = quality(ref_img, img, sal, gaze_px, fovea_px)
+    q["ssim_cumul"] = 1.0 if is_ref else float(np.mean(ssims))
+    result = {"scene": scene, "n_star": n_star, "method": method, "rows": rows, "ssim_per_frame": ssims,
+              "quality": q, "conversion": conversion, "run_s": run_s, "arch": sim.arch,
+              "temporal": sim.temporal_cfg.model_dump(mode="json"), "config": sim.describe()}
+    write_json_atomic(out / "result.json", result)
+    return result
+
+
+def _saliency_png(sal: np.ndarray) -> np.ndarray:
+    import matplotlib
+    rgb = matplotlib.colormaps["inferno"](np.nan_to_num(sal, nan=0.0))[..., :3]
+    rgb[~np.isfinite(sal)] = 0.0
+    return (rgb * 255).astype(np.uint8)
+
+
+def _read_png(path) -> np.ndarray:
+    import imageio.v3 as iio
+    return np.asarray(iio.imread(path))[..., :3]
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    spec = json.loads(Path(argv[0]).read_text())
+    run(spec)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,155 @@
+"""Tables 1 and 2, the figures and report.md from the finished jobs of an evaluation."""
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from ..metrics import display_name, image_grid, plot_series, ptpe_heatmap, write_table1, write_table2
+from ..config import ConfigError
+from .config import EvalConfig
+
+
+def _rate(ms, a: float, b: float) -> dict:
+    from ..cli import frame_rate_stats
+    return frame_rate_stats(ms, a, b)
+
+
+def perf_row(res: dict) -> dict:
+    """Table 2 quantities of one run: frame 1 (JIT compilation) is left out of every timing."""
+    from ..temporal import TemporalConfig
+    tc = TemporalConfig.model_validate(res["temporal"])
+    rows = res["rows"][1:] or res["rows"]
+    n = np.array([r["particles"] for r in rows], float)
+    wall = np.array([r["wall_ms"] for r in rows], float)
+    model = np.array([tc.clock_ms(round(r["particles"] * r["active_fraction"]), r["particles"]) for r in rows])
+    w, m = _rate(wall, tc.ptpe_a, tc.ptpe_b), _rate(model, tc.ptpe_a, tc.ptpe_b)
+    return {"scene": res["scene"], "n_star": res["n_star"], "method": res["method"],
+            "particles_mean": float(n.mean()), "particles_std": float(n.std()),
+            "ms_wall": float(wall.mean()), "ms_model": float(model.mean()),
+            "fps_std_wall": w["fps_std"], "fps_std_model": m["fps_std"], "tau_wall": w["tau"], "tau_model": m["tau"],
+            "_fps_model": m["fps_mean"]}
+
+
+def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | None = None, ran: int = 0) -> dict:
+    from ..io.output import _atomic, machine_info
+    from .harness import job_dir
+    info = json.loads((out / "eval.json").read_text()).get("machine") or machine_info()
+    t1, t2 = [], []
+    figs = out / "figures"
+    figs.mkdir(exist_ok=True)
+    fig_links = []
+    missing = []
+    for scene in cfg.scenes:
+        for n in cfg.n_stars:
+            tag = f"{scene}@{n}"
+            if not all((job_dir(out, scene, n, m) / "result.json").exists() for m in cfg.methods):
+                missing.append(tag)            # not finished yet (--report on a partial evaluation)
+                continue
+            res = {m: json.loads((job_dir(out, scene, n, m) / "result.json").read_text()) for m in cfg.methods}
+            # ---- Table 1
+            for m, r in res.items():
+                q = r["quality"]
+                t1.append({"scene": scene, "n_star": n, "method": m, **{k: q[k] for k in
+                           ("psnr_fovea", "psnr_salient", "psnr_overall", "ssim_static", "ssim_cumul")},
+                           "capped": q["capped"]})
+            # ---- Table 2
+            rows = {m: perf_row(r) for m, r in res.items()}
+            ref = rows["hires"]
+            for m, row in rows.items():
+                row["speedup_wall"] = ref["ms_wall"] / row["ms_wall"] if m != "hires" else None
+                row["speedup_model"] = ref["ms_model"] / row["ms_model"] if m != "hires" else None
+            t2.extend({k: v for k, v in row.items() if not k.startswith("_")} for row in rows.values())
+            # ---- compared frames, beside the tables
+            cdir = out / "compare" / tag
+            cdir.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(job_dir(out, scene, n, "hires") / "reference.png", cdir / "reference.png")
+            shutil.copyfile(job_dir(out, scene, n, "hires") / "saliency.png", cdir / "reference-saliency.png")
+            for m in res:
+                shutil.copyfile(job_dir(out, scene, n, m) / "compare.png", cdir / f"{m}.png")
+            # ---- series
+            from ..temporal import TemporalConfig
+            series = {}
+            for m, r in res.items():
+                tc = TemporalConfig.model_validate(r["temporal"])
+                rr = r["rows"]
+                series[m] = {"particles": np.array([x["particles"] for x in rr], float),
+                             "ms_wall": np.array([x["wall_ms"] for x in rr], float),
+                             "ms_model": np.array([tc.clock_ms(round(x["particles"] * x["active_fraction"]), x["particles"])
+                                                   for x in rr]),
+                             "tau": np.array([x["tau"] if x["tau"] is not None and math.isfinite(x["tau"]) else np.nan
+                                              for x in rr], float)}
+                series[m]["ms_wall"][0] = np.nan      # JIT compilation
+            p_series = plot_series(series, figs / f"{tag}-series.png", keys=("particles", "ms_wall", "ms_model", "tau"),
+                                   title=f"{scene}, n* = {n}: particles, frame time (wall, model clock), PTPE tau "
+                                         f"(window of {cfg.temporal.get('window', 30)} frames, {res['hires']['temporal']['clock']} clock)")
+            # ---- Figure 7-like: methods x frames, shaded rows then saliency rows
+            import imageio.v3 as iio
+            frames = list(range(cfg.figure_every, cfg.frames + 1, cfg.figure_every))
+            cells, labels = [], []
+            for m in cfg.methods:
+                d = job_dir(out, scene, n, m)
+                cells.append([iio.imread(d / f"shaded_{k:05d}.png") for k in frames])
+                labels.append(display_name(m))
+            for m in cfg.methods:
+                d = job_dir(out, scene, n, m)
+                if (d / f"saliency_{frames[0]:05d}.png").exists():
+                    cells.append([iio.imread(d / f"saliency_{k:05d}.png") for k in frames])
+                    labels.append(f"{display_name(m)} saliency")
+                elif m == "fovfluid":
+                    cells.append([iio.imread(d / f"level_{k:05d}.png") for k in frames])
+                    labels.append("FovFluid levels")
+            p7 = image_grid(cells, figs / f"{tag}-figure7.png", row_labels=labels, col_labels=[f"frame {k}" for k in frames],
+                            title=f"{scene}, n* = {n}: rendering and saliency every {cfg.figure_every} frames")
+            # ---- Figure 8-like: the compared frame, and the difference to the reference
+            refimg = iio.imread(cdir / "reference.png").astype(float)
+            row_img, row_diff = [refimg.astype(np.uint8)], [np.zeros(refimg.shape[:2])]
+            for m in cfg.methods:
+                img = iio.imread(cdir / f"{m}.png").astype(float)
+                row_img.append(img.astype(np.uint8))
+                row_diff.append(np.clip(np.abs(img - refimg).mean(-1) / 64.0, 0, 1))
+            cols = ["HiRes reference"] + [f"{display_name(m)} ({q['psnr_overall']:.1f} dB)" for m, q in
+                                          ((m, res[m]["quality"]) for m in cfg.methods)]
+            p8 = image_grid([row_img, row_diff], figs / f"{tag}-figure8.png", row_labels=["frame", "|difference| x4"],
+                            col_labels=cols, title=f"{scene}, n* = {n}: frame {cfg.compare_frame}, "
+                                                   f"{cfg.compare_after} frames after the HiRes checkpoint")
+            # ---- Figure 6: the model with the methods' (mu, delta) on the model clock
+            pts = {display_name(m): (row["_fps_model"], row["fps_std_model"]) for m, row in rows.items()
+                   if row["_fps_model"] is not None}
+            tc = res["hires"]["temporal"]
+            p6 = ptpe_heatmap(figs / f"{tag}-figure6.png", a=tc["ptpe_a"], b=tc["ptpe_b"], points=pts,
+                              title=f"{scene}, n* = {n}: PTPE model (Eq. 11) and the methods on the model clock")
+            fig_links.append((tag, [p_series, p7, p8, p6]))
+    if not t2:
+        raise ConfigError(f"--out: no finished scene and n* in {out} yet")
+    clock = t2 and json.loads((job_dir(out, t2[0]["scene"], t2[0]["n_star"], "hires") / "result.json").read_text())["temporal"]
+    machine = f"{info.get('cpu_model', '?')}, {info.get('cpu_count', '?')} CPUs, backend {cfg.arch}"
+    h1 = (f"Quality against HiRes (§5.2.1): {cfg.width}x{cfg.height} px, checkpoint frame {cfg.checkpoint_frame}, "
+          f"compared {cfg.compare_after} frames later; PSNR fovea = {cfg.fovea_deg}° radius around the gaze, salient = "
+          f"top quarter of the HiRes saliency over the fluid; SSIM-cumul over frames 1-{cfg.frames}. Machine: {machine}.")
+    h2 = (f"Performance (§5.2.2) over {cfg.frames} frames (frame 1, JIT compilation, excluded). Wall: measured on "
+          f"{machine}. Model: the deterministic model clock, {clock['clock_c0_ms']:.2f} ms + {clock['clock_c1_us']:.4f} us "
+          f"per solved particle + {clock['clock_c2_us']:.4f} us per particle (docs/decisions/temporal-clock.md). "
+          f"tau: Eq. 11 with a = {clock['ptpe_a']}, b = {clock['ptpe_b']} on the run's fps mean and std.")
+    p1 = write_table1(t1, out, h1)
+    p2 = write_table2(t2, out, h2)
+    lines = [f"# vipfluid eval", "", f"Command: `{command}`" if command else "", "",
+             f"Machine: {machine}; {ran} run(s) computed in this invocation"
+             + (f", {wall_s:.0f} s wall." if wall_s is not None else "."), "",
+             f"- [Table 1 (quality)](table1.md) ([csv](table1.csv), [json](table1.json))",
+             f"- [Table 2 (performance)](table2.md) ([csv](table2.csv), [json](table2.json))",
+             "- Compared frames: `compare/SCENE@N/reference.png` and `METHOD.png` (recompute the metrics with any tool)",
+             "- Configuration and machine: [eval.json](eval.json); each run's full configuration and per-frame "
+             "statistics: `runs/SCENE@N/METHOD/result.json`", ""]
+    if missing:
+        lines += [f"**Partial evaluation:** not finished yet: {', '.join(missing)} (rerun the command to resume).", ""]
+    lines.append(Path(p1["md"]).read_text())
+    lines.append(Path(p2["md"]).read_text())
+    for tag, paths in fig_links:
+        lines += [f"## {tag}", ""] + [f"![{p.stem}](figures/{p.name})" for p in paths] + [""]
+    report = "\n".join(lines)
+    _atomic(out / "report.md", lambda tmp: Path(tmp).write_text(report))
+    return {"table1": t1, "table2": t2, "report": str(out / "report.md"), "missing": missing}

@@ -1,0 +1,71 @@
+"""`vipfluid eval` (§5.2): the quick preset end to end, resumability, bad input."""
+import json
+import math
+
+import numpy as np
+import pytest
+
+from vipfluid.cli import main
+from vipfluid.config import ConfigError
+from vipfluid.eval import eval_config
+from vipfluid.eval.harness import job_dir, run_eval
+
+
+def test_config_errors_are_one_line(tmp_path, capsys):
+    for argv, field in [(["--preset", "fast"], "preset"), (["--methods", "lores,nope,hires"], "methods"),
+                        (["--methods", "lores,vip"], "hires"), (["--frames", "10", "--checkpoint", "8"], "checkpoint"),
+                        (["--scenes", "no-such-scene"], "scene")]:
+        assert main(["eval", "--out", str(tmp_path / "e"), "--quiet", *argv]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith("vipfluid: error:") and field in err and "\n" not in err
+    assert not (tmp_path / "e").exists()        # nothing written before the input was checked
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    out = tmp_path_factory.mktemp("eval")
+    cfg = eval_config("quick")
+    return cfg, out, run_eval(cfg, out, progress=False)
+
+
+def test_quick_preset_tables_are_complete_and_sane(quick):
+    cfg, out, s = quick
+    t1 = {r["method"]: r for r in json.loads((out / "table1.json").read_text())["rows"]}
+    t2 = {r["method"]: r for r in json.loads((out / "table2.json").read_text())["rows"]}
+    assert set(t1) == set(t2) == set(cfg.methods)
+    h = t1["hires"]
+    assert set(h["capped"]) == {"psnr_fovea", "psnr_salient", "psnr_overall"} and h["ssim_static"] == 1.0
+    for m, r in t1.items():
+        for k in ("psnr_fovea", "psnr_salient", "psnr_overall", "ssim_static", "ssim_cumul"):
+            assert r[k] is not None and math.isfinite(r[k]), (m, k)
+        if m != "hires":
+            assert not r["capped"] and 10 < r["psnr_overall"] < 60 and 0 < r["ssim_cumul"] < 1
+    assert t1["lores"]["psnr_salient"] < t1["vip"]["psnr_salient"]
+    assert t2["hires"]["particles_mean"] > t2["vip"]["particles_mean"] > t2["lores"]["particles_mean"]
+    for m, r in t2.items():
+        assert r["ms_wall"] > 0 and r["ms_model"] > 0 and r["tau_model"] is not None
+        assert (r["speedup_wall"] is None) == (m == "hires")
+    tag = f"single-dam@{cfg.n_stars[0]}"
+    names = {p.name for p in (out / "compare" / tag).iterdir()}
+    assert {"reference.png", *(f"{m}.png" for m in cfg.methods)} <= names
+    report = (out / "report.md").read_text()
+    for link in ("table1.md", "table2.md", f"figures/{tag}-figure7.png", f"figures/{tag}-figure8.png",
+                 f"figures/{tag}-figure6.png", f"figures/{tag}-series.png"):
+        assert link in report
+        if link.startswith("figures"):
+            assert (out / link).stat().st_size > 10_000
+    assert "Ours-TSp" in (out / "table1.md").read_text() and "HiRes" in (out / "table2.md").read_text()
+
+
+def test_eval_resumes_and_refuses_another_configuration(quick):
+    cfg, out, _ = quick
+    before = (out / "table2.json").read_text()
+    d = job_dir(out, cfg.scenes[0], cfg.n_stars[0], "lores")
+    stamp = (d / "result.json").stat().st_mtime_ns
+    (job_dir(out, cfg.scenes[0], cfg.n_stars[0], "fovfluid") / "result.json").unlink()   # an interrupted run
+    s = run_eval(cfg, out, progress=False)
+    assert (d / "result.json").stat().st_mtime_ns == stamp                             # finished: not recomputed
+    assert (job_dir(out, cfg.scenes[0], cfg.n_stars[0], "fovfluid") / "result.json").exists()
+    assert json.loads((out / "table2.json").read_text())["rows"][0]["method"] == json.loads(before)["rows"][0]["method"]
+    with pytest.raises(ConfigError, match="another configuration"):
+        run_eval(eval_config("quick", frames=30), out, progress=False)
