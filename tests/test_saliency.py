@@ -227,8 +227,26 @@ def test_temporal_kernel_equals_twin_mixed_levels(env, rng):
     lv = rng.integers(0, 4, n)
     rho = rng.uniform(600, 1100, n)
     out, _, _ = _run(env, x, v=v, level=lv, rho=rho)
+    raw = T.temporal_raw(x, v, TABLE.mass(lv), rho.astype(np.float32), TABLE.support(lv), length=TABLE.support(0),
+                         rho_floor=TABLE.rest_density)
+    np.testing.assert_allclose(out["f_T_raw"], raw, rtol=1e-3, atol=1e-5)
+    out, _, _ = _run(env, x, v=v, level=lv, rho=rho, cfg=SaliencyConfig(density_term="raw"))
     raw = T.temporal_raw(x, v, TABLE.mass(lv), rho.astype(np.float32), TABLE.support(lv), length=TABLE.support(0))
     np.testing.assert_allclose(out["f_T_raw"], raw, rtol=1e-3, atol=1e-5)
+
+
+def test_a_resting_free_surface_is_not_a_density_change(env):
+    """A lattice at rest: its top layers are below ρ0 (kernel deficiency), the interior at ρ0.
+    The raw density gradient is large at the surface; the compression-only one vanishes."""
+    x = _lattice(8, 8, 8)
+    rho = np.where(x[:, 1] > x[:, 1].max() - 2.5 * TABLE.r_star * 2, 800.0, 1000.0)
+    comp, _, _ = _run(env, x, rho=rho)
+    raw, _, _ = _run(env, x, rho=rho, cfg=SaliencyConfig(density_term="raw"))
+    assert raw["f_T_raw"].max() > 0.05 and np.abs(comp["f_T_raw"]).max() < 1e-6
+    # compression still counts: a compressed patch gives a gradient around it
+    rho2 = np.where(np.linalg.norm(x - x.mean(0), axis=1) < 3 * TABLE.r_star * 2, 1100.0, 1000.0)
+    hot, _, _ = _run(env, x, rho=rho2)
+    assert hot["f_T_raw"].max() > 0.05
 
 
 # ----------------------------------------------------------------------------------------------

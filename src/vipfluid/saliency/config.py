@@ -44,6 +44,9 @@ class SaliencyConfig(_Strict):
     """Support of the gradient estimates, in support radii h_i (paper: 2 h_i)."""
     eps_rho: Annotated[float, Field(gt=0.0, le=1.0e4)] = 1.0
     """ε of Eq. 6's density term (kg/m^3)."""
+    density_term: Literal["compression", "raw"] = "compression"
+    """Eq. 6's density gradient of max(ρ, ρ0) (``compression``: only compression varies, so the
+    kernel deficiency of every free surface does not read as a density change) or of ρ (``raw``)."""
     eps_v: Annotated[float, Field(gt=0.0, le=100.0)] = 0.1
     """ε of Eq. 6's velocity term (m/s): a velocity scale below which relative shear is damped,
     so that jitter of fluid at rest does not count as turbulence."""

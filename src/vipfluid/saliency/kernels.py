@@ -103,13 +103,14 @@ def _kernel_spatial(n: ti.i32, mar0: ti.f32, slope: ti.f32, floor_deg: ti.f32, p
 
 
 @ti.kernel
-def _kernel_temporal(n: ti.i32, support: ti.f32, eps_rho: ti.f32, eps_v: ti.f32, length: ti.f32,
+def _kernel_temporal(n: ti.i32, support: ti.f32, eps_rho: ti.f32, eps_v: ti.f32, rho_floor: ti.f32, length: ti.f32,
                      unit: ti.f32, gamma_floor: ti.f32, reach: ti.template(),
                      ox: ti.f32, oy: ti.f32, oz: ti.f32, inv: ti.f32, nx: ti.i32, ny: ti.i32, nz: ti.i32,
                      x_in: ti.template(), v_in: ti.template(), m_in: ti.template(), rho_in: ti.template(),
                      h_in: ti.template(), d_in: ti.template(), start_in: ti.template(), order_in: ti.template(),
                      raw_out: ti.template(), ft_out: ti.template()):
-    """Eq. 6-7: f_T = l (||∇ρ||/(ρ+ε_ρ) + ||∇v||_F/(|v|+ε_v)) / max(exp(d/(2 unit)), γ_floor).
+    """Eq. 6-7: f_T = l (||∇ρ||/(ρ+ε_ρ) + ||∇v||_F/(|v|+ε_v)) / max(exp(d/(2 unit)), γ_floor),
+    the density gradient taken of max(ρ, rho_floor) (compression only; rho_floor 0: raw ρ).
 
     Neighbours come from a NeighborGrid (``reach`` cells per support, support >= support * h_max)
     that was only sorted: ``order_in`` maps sorted slots to particle indices, so the particle
@@ -122,6 +123,7 @@ def _kernel_temporal(n: ti.i32, support: ti.f32, eps_rho: ti.f32, eps_v: ti.f32,
         p = x_in[i]
         vi = v_in[i]
         rhoi = rho_in[i]
+        ci = ti.max(rhoi, rho_floor)
         Hs = support * h_in[i]
         fx, fy, fz, ix, iy, iz = query_cell(p, ox, oy, oz, inv, R, nx, ny, nz)
         grho = ti.math.vec3(0.0, 0.0, 0.0)
@@ -136,7 +138,7 @@ def _kernel_temporal(n: ti.i32, support: ti.f32, eps_rho: ti.f32, eps_v: ti.f32,
                     if j != i and r2 < Hs * Hs:
                         gw = spiky_grad_ti(xij, ti.sqrt(r2), Hs)
                         vol = m_in[j] / rho_in[j]
-                        grho += vol * (rho_in[j] - rhoi) * gw
+                        grho += vol * (ti.max(rho_in[j], rho_floor) - ci) * gw
                         gv += vol * (v_in[j] - vi).outer_product(gw)
         gvn = ti.sqrt((gv * gv).sum())
         raw = length * (grho.norm() / (rhoi + eps_rho) + gvn / (vi.norm() + eps_v))

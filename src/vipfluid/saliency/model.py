@@ -132,7 +132,8 @@ class SaliencyModel:
             g.sort(particles.x, self._alive, n, stable=backend.current() in (None, "cpu"))
             o = g.origin.astype(np.float32)
             nx, ny, nz = g.dims
-            K._kernel_temporal(n, cfg.gradient_support, cfg.eps_rho, cfg.eps_v, self.length,
+            rho_floor = float(self.table.rest_density) if cfg.density_term == "compression" else 0.0
+            K._kernel_temporal(n, cfg.gradient_support, cfg.eps_rho, cfg.eps_v, rho_floor, self.length,
                                self.thickness_unit, cfg.gamma_floor, g.reach, o[0], o[1], o[2], 1.0 / g.cell_size,
                                nx, ny, nz, particles.x, particles.v, particles.m, rho_field, particles.h,
                                self.thickness, g.start, g.order, self.f_T_raw, self.f_T)

@@ -156,8 +156,9 @@ def spatial_features(cam_rows, focal_px, x, r, eye_gaze, g, plane_distance, mar0
 
 # ----------------------------------------------------------------------------------------------
 # f_T (Eq. 6-8)
-def temporal_raw(x, v, m, rho, h, support=2.0, eps_rho=1.0, eps_v=0.1, length=1.0) -> np.ndarray:
-    """Eq. 6 without the trim: length * (||∇ρ_i|| / (ρ_i + ε_ρ) + ||∇v_i||_F / (||v_i|| + ε_v)),
+def temporal_raw(x, v, m, rho, h, support=2.0, eps_rho=1.0, eps_v=0.1, length=1.0, rho_floor=0.0) -> np.ndarray:
+    """Eq. 6 without the trim: length * (||∇ρ̃_i|| / (ρ_i + ε_ρ) + ||∇v_i||_F / (||v_i|| + ε_v)),
+    ρ̃ = max(ρ, rho_floor) (saliency-temporal.md: compression only with rho_floor = ρ0),
     dimensionless, (n,). Gradients are SPH difference estimates with the spiky kernel over
     H = support * h_i (paper: 2 h_i): ∇A_i = Σ_j (m_j / ρ_j) (A_j - A_i) ∇_i W(x_i - x_j, H),
     which vanish for uniform fields. O(n^2): tests only."""
@@ -173,7 +174,8 @@ def temporal_raw(x, v, m, rho, h, support=2.0, eps_rho=1.0, eps_v=0.1, length=1.
             continue
         gw = spiky_grad_np(xij[sel], H)                        # (k, 3) ∇_i W
         vol = (m[sel] / rho[sel])[:, None]
-        grho = np.sum(vol * (rho[sel] - rho[i])[:, None] * gw, axis=0)
+        c = np.maximum(rho, rho_floor)
+        grho = np.sum(vol * (c[sel] - c[i])[:, None] * gw, axis=0)
         gv = np.einsum("ka,kb->ab", vol * (v[sel] - v[i]), gw)  # ∇v as (3, 3)
         out[i] = length * (np.linalg.norm(grho) / (rho[i] + eps_rho)
                            + np.linalg.norm(gv) / (np.linalg.norm(v[i]) + eps_v))
