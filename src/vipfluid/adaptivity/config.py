@@ -28,7 +28,7 @@ class AdaptivityConfig(BaseModel):
     """Alg. 2 l. 7-8: a particle split within this many frames does not merge (oscillation)."""
     merge_rounds: Annotated[int, Field(ge=1, le=16)] = 4
     """Rounds of mutual-nearest-neighbour matching per frame (more rounds, fuller matching)."""
-    overlap: Literal["support", "radius"] = "support"
+    overlap: Literal["support", "radius"] = "radius"
     """Merge rollback test against coarser particles q: ``support`` rejects when
     |x* - x_q| < (h* + h_q)/2, ``radius`` when |x* - x_q| < r* + r_q
     (docs/decisions/adaptivity-merge-rollback.md)."""
