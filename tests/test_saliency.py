@@ -314,16 +314,17 @@ def test_combination_and_statistics(env):
     depth[:] = z_eye.min() - TABLE.r_star
     out, st, _ = _run(env, x, v=_shear(x), depth=depth, normal=normal)
     a = 2 / 3
-    # per-term balance (saliency-term-balance.md): each term over its own 95th percentile
+    # per-term balance (saliency-term-balance.md): each term over its own percentile
+    q = SaliencyConfig().percentile
     f_s, f_t = out["f_a"] + out["f_m"], out["f_T"]
-    s_s, s_t = np.quantile(f_s, 0.95), np.quantile(f_t, 0.95)
+    s_s, s_t = np.quantile(f_s, q), np.quantile(f_t, q)
     assert st["w_s"] == pytest.approx((1 - a) / s_s, rel=0.02) and st["w_t"] == pytest.approx(a / s_t, rel=0.02)
     np.testing.assert_allclose(out["F"], st["w_s"] * f_s + st["w_t"] * f_t, rtol=1e-5, atol=1e-7)
     raw, _, _ = _run(env, x, v=_shear(x), depth=depth, normal=normal, cfg=SaliencyConfig(term_balance="raw"))
     np.testing.assert_allclose(raw["F"], (1 - a) * (raw["f_a"] + raw["f_m"]) + a * raw["f_T"], rtol=1e-5, atol=1e-7)
-    assert st["frame_scale"] == pytest.approx(np.quantile(out["F"], 0.95), rel=0.02)
+    assert st["frame_scale"] == pytest.approx(np.quantile(out["F"], q), rel=0.02)
     np.testing.assert_allclose(out["s"], np.clip(out["F"] / st["scale"], 0, 1), rtol=1e-5, atol=1e-6)
-    assert np.mean(out["s"] >= 1.0) == pytest.approx(0.05, abs=0.02)
+    assert np.mean(out["s"] >= 1.0) == pytest.approx(1 - q, abs=0.02)
     np.testing.assert_array_equal(out["level"], T.target_level(out["s"], 4))
     assert st["level_hist"] == np.bincount(out["level"], minlength=4).tolist()
     assert st["s_mean"] == pytest.approx(out["s"].mean(), rel=1e-5)
@@ -332,9 +333,9 @@ def test_combination_and_statistics(env):
     assert st["nonfinite"] == 0 and st["n"] == len(x)
     # α = 0 and α = 1 give the spatial-only and temporal-only maps (paper Fig. 4 a, d)
     sp, _, _ = _run(env, x, v=_shear(x), depth=depth, normal=normal, cfg=SaliencyConfig(alpha=0.0))
-    np.testing.assert_allclose(sp["F"] * np.quantile(f_s, 0.95), f_s, rtol=0.03, atol=1e-6)
+    np.testing.assert_allclose(sp["F"] * np.quantile(f_s, q), f_s, rtol=0.03, atol=1e-6)
     tm, _, _ = _run(env, x, v=_shear(x), depth=depth, normal=normal, cfg=SaliencyConfig(alpha=1.0))
-    np.testing.assert_allclose(tm["F"] * np.quantile(f_t, 0.95), f_t, rtol=0.03, atol=1e-6)
+    np.testing.assert_allclose(tm["F"] * np.quantile(f_t, q), f_t, rtol=0.03, atol=1e-6)
     # the balance makes α matter: f_T's share of F at α = 1/2, raw vs per-term
     half, st_h, _ = _run(env, x, v=_shear(x), depth=depth, normal=normal, cfg=SaliencyConfig(alpha=0.5))
     share = np.mean(st_h["w_t"] * f_t) / np.mean(half["F"])

@@ -66,8 +66,8 @@ class SaliencyConfig(_Strict):
     normalisation: Literal["running_percentile", "fixed"] = "running_percentile"
     """``running_percentile``: s = clamp(F / S, 0, 1) with S a running high percentile of F over
     the live particles; ``fixed``: S = ``fixed_scale``."""
-    percentile: Annotated[float, Field(gt=0.5, le=1.0)] = 0.95
-    """Quantile of F that maps to s = 1 (running_percentile)."""
+    percentile: Annotated[float, Field(gt=0.5, le=1.0)] = 0.8
+    """Quantile of F that maps to s = 1 (running_percentile); saliency-normalisation.md."""
     smoothing: Annotated[float, Field(gt=0.0, le=1.0)] = 0.2
     """Weight of the current frame in the running scale S (1 = no memory)."""
     fixed_scale: Annotated[float, Field(gt=0.0, le=1.0e6)] = 1.0
