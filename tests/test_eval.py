@@ -68,4 +68,4 @@ def test_eval_resumes_and_refuses_another_configuration(quick):
     assert (job_dir(out, cfg.scenes[0], cfg.n_stars[0], "fovfluid") / "result.json").exists()
     assert json.loads((out / "table2.json").read_text())["rows"][0]["method"] == json.loads(before)["rows"][0]["method"]
     with pytest.raises(ConfigError, match="another configuration"):
-        run_eval(eval_config("quick", frames=30), out, progress=False)
+        run_eval(eval_config("quick", frames=50), out, progress=False)
