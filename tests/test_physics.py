@@ -112,6 +112,25 @@ def test_constraint_projection_conserves_momentum():
     assert mom < 1e-4 * (m[:, None] * np.abs(dx)).sum(0).max()
 
 
+def test_a_particle_under_a_pillar_leaves_through_its_side():
+    """A particle inside a floor-standing box, just above the floor, goes out sideways (the face
+    on the floor is no exit: the floor would push it back in)."""
+    import taichi as ti
+    from vipfluid.solver.boundary import Boundary
+    b = Boundary((0, 0, 0), (1, 1, 1), boxes=[((0.4, 0.0, 0.4), (0.6, 0.5, 0.6))])
+    xs = ti.Vector.field(3, ti.f32, 2)
+    xs.from_numpy(np.array([[0.45, 1e-5, 0.5], [0.5, 0.49, 0.5]], np.float32))
+
+    @ti.kernel
+    def proj():
+        for i in range(2):
+            xs[i] = b.project(xs[i], 1e-5, b.n_planes, b.n_boxes)
+    proj()
+    x = xs.to_numpy()
+    assert not b.outside(x.astype(np.float64), tol=1e-6).any()
+    assert x[0, 0] < 0.4 and x[0, 1] > 0 and x[1, 1] > 0.5      # out through the nearest open face
+
+
 def test_no_particle_leaves_through_corners_and_edges():
     """Particles fired into a corner at speed stay inside and do not pile onto one point."""
     sc = box_scene(((0, 0, 0), (0.2, 0.2, 0.2)), [((0.0, 0.0, 0.0), (0.06, 0.06, 0.06))])

@@ -44,7 +44,15 @@ class Boundary:
             a[k, :3], a[k, 3] = n, c
         self.plane.from_numpy(a)
         lo = np.zeros((MAX_BOXES, 3), np.float32); hi = np.zeros((MAX_BOXES, 3), np.float32)
+        span = float(np.max(np.subtract(domain_hi, domain_lo)))
         for k, (bl, bh) in enumerate(boxes):
+            # a box standing on a domain wall (a pillar on the floor) reaches through it, so its
+            # face on the wall is never the "nearest face" a particle is pushed out through: a
+            # particle squeezed into the floor-pillar junction would go through the floor and
+            # the floor would push it back into the pillar
+            bl, bh = np.array(bl, np.float64), np.array(bh, np.float64)
+            bl[bl <= np.asarray(domain_lo) + 1e-9] -= span
+            bh[bh >= np.asarray(domain_hi) - 1e-9] += span
             lo[k], hi[k] = bl, bh
         self.box_lo.from_numpy(lo); self.box_hi.from_numpy(hi)
         self.domain_lo = np.asarray(domain_lo, np.float64)
