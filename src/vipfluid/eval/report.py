@@ -19,7 +19,8 @@ def _rate(ms, a: float, b: float) -> dict:
 
 
 def perf_row(res: dict) -> dict:
-    """Table 2 quantities of one run: frame 1 (JIT compilation) is left out of every timing."""
+    """Table 2 quantities of one run: frame 1 (JIT compilation) is left out of every timing; the
+    wall time is the median (robust to a shared machine's stalls), the model time the mean."""
     from ..temporal import TemporalConfig
     tc = TemporalConfig.model_validate(res["temporal"])
     rows = res["rows"][1:] or res["rows"]
@@ -29,7 +30,7 @@ def perf_row(res: dict) -> dict:
     w, m = _rate(wall, tc.ptpe_a, tc.ptpe_b), _rate(model, tc.ptpe_a, tc.ptpe_b)
     return {"scene": res["scene"], "n_star": res["n_star"], "method": res["method"],
             "particles_mean": float(n.mean()), "particles_std": float(n.std()),
-            "ms_wall": float(wall.mean()), "ms_model": float(model.mean()),
+            "ms_wall": float(np.median(wall)), "ms_model": float(model.mean()),
             "fps_std_wall": w["fps_std"], "fps_std_model": m["fps_std"], "tau_wall": w["tau"], "tau_model": m["tau"],
             "_fps_model": m["fps_mean"]}
 
@@ -130,8 +131,8 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
     h1 = (f"Quality against HiRes (§5.2.1): {cfg.width}x{cfg.height} px, checkpoint frame {cfg.checkpoint_frame}, "
           f"compared {cfg.compare_after} frames later; PSNR fovea = {cfg.fovea_deg}° radius around the gaze, salient = "
           f"top quarter of the HiRes saliency over the fluid; SSIM-cumul over frames 1-{cfg.frames}. Machine: {machine}.")
-    h2 = (f"Performance (§5.2.2) over {cfg.frames} frames (frame 1, JIT compilation, excluded). Wall: measured on "
-          f"{machine}. Model: the deterministic model clock, {clock['clock_c0_ms']:.2f} ms + {clock['clock_c1_us']:.4f} us "
+    h2 = (f"Performance (§5.2.2) over {cfg.frames} frames (frame 1, JIT compilation, excluded). Wall: median time "
+          f"per frame measured on {machine} (fps δ and τ from every frame). Model: the deterministic model clock, {clock['clock_c0_ms']:.2f} ms + {clock['clock_c1_us']:.4f} us "
           f"per solved particle + {clock['clock_c2_us']:.4f} us per particle (docs/decisions/temporal-clock.md). "
           f"tau: Eq. 11 with a = {clock['ptpe_a']}, b = {clock['ptpe_b']} on the run's fps mean and std.")
     p1 = write_table1(t1, out, h1)
