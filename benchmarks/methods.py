@@ -35,14 +35,15 @@ def measure(scene: str, n_star: int, method: str, frames: int, temporal: str | N
     cfg = sim.temporal_cfg
     st = stats[1:]
     solved = [round(s.particles * s.active_fraction) for s in st]
+    model = cfg.frames_ms([s.particles for s in st], [s.active_fraction for s in st])
     return {
         "scene": scene, "method": method, "n_star": n_star, "arch": sim.arch, "frames": frames,
         "particles_mean": float(np.mean([s.particles for s in st])), "particles_std": float(np.std([s.particles for s in st])),
         "wall_ms_median": float(np.median([s.wall_ms for s in st])), "wall_ms_mean": float(np.mean([s.wall_ms for s in st])),
         "adapt_ms_median": float(np.median([s.adapt_ms for s in st])),
-        "model_ms_mean": float(np.mean([cfg.clock_ms(a, s.particles) for a, s in zip(solved, st)])),
+        "model_ms_mean": float(np.mean(model)),
         "wall": frame_rate_stats([s.wall_ms for s in st], cfg.ptpe_a, cfg.ptpe_b),
-        "model": frame_rate_stats([cfg.clock_ms(a, s.particles) for a, s in zip(solved, st)], cfg.ptpe_a, cfg.ptpe_b),
+        "model": frame_rate_stats(model, cfg.ptpe_a, cfg.ptpe_b),
         "clock": cfg.clock,
         "tau_window_mean": float(np.mean([s.tau for s in st if np.isfinite(s.tau)] or [np.nan])),
         "active_fraction_mean": float(np.mean([s.active_fraction for s in st])),

@@ -26,7 +26,7 @@ def perf_row(res: dict) -> dict:
     rows = res["rows"][1:] or res["rows"]
     n = np.array([r["particles"] for r in rows], float)
     wall = np.array([r["wall_ms"] for r in rows], float)
-    model = np.array([tc.clock_ms(round(r["particles"] * r["active_fraction"]), r["particles"]) for r in rows])
+    model = tc.frames_ms([r["particles"] for r in rows], [r["active_fraction"] for r in rows])
     w, m = _rate(wall, tc.ptpe_a, tc.ptpe_b), _rate(model, tc.ptpe_a, tc.ptpe_b)
     return {"scene": res["scene"], "n_star": res["n_star"], "method": res["method"],
             "particles_mean": float(n.mean()), "particles_std": float(n.std()),
@@ -79,8 +79,7 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
                 rr = r["rows"]
                 series[m] = {"particles": np.array([x["particles"] for x in rr], float),
                              "ms_wall": np.array([x["wall_ms"] for x in rr], float),
-                             "ms_model": np.array([tc.clock_ms(round(x["particles"] * x["active_fraction"]), x["particles"])
-                                                   for x in rr]),
+                             "ms_model": tc.frames_ms([x["particles"] for x in rr], [x["active_fraction"] for x in rr]),
                              "tau": np.array([x["tau"] if x["tau"] is not None and math.isfinite(x["tau"]) else np.nan
                                               for x in rr], float)}
                 series[m]["ms_wall"][0] = np.nan      # JIT compilation

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
+import numpy as np
 from pydantic import Field
 
 from ..config import _Strict, validate
@@ -54,3 +55,9 @@ class TemporalConfig(_Strict):
     def clock_ms(self, solved: int, total: int) -> float:
         """The model clock's frame time (ms)."""
         return self.clock_c0_ms + 1e-3 * (self.clock_c1_us * solved + self.clock_c2_us * total)
+
+    def frames_ms(self, particles, active_fraction) -> np.ndarray:
+        """:meth:`clock_ms` of recorded frames, from their live counts and active fractions
+        (solved = the rounded product, as the frame counted it)."""
+        n = np.asarray(particles, dtype=float)
+        return self.clock_ms(np.round(n * np.asarray(active_fraction, dtype=float)), n)
