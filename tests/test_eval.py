@@ -55,6 +55,9 @@ def test_quick_preset_tables_are_complete_and_sane(quick):
         if link.startswith("figures"):
             assert (out / link).stat().st_size > 10_000
     assert "Ours-TSp" in (out / "table1.md").read_text() and "HiRes" in (out / "table2.md").read_text()
+    assert "paper.md" in report and "in all (sum of their run_s)" in report
+    paper = (out / "paper.md").read_text()
+    assert "| PSNR@salient |" in paper and "| runtime num. |" not in paper     # the paper has no n* = 500 row
 
 
 def test_eval_resumes_and_refuses_another_configuration(quick):
@@ -69,3 +72,23 @@ def test_eval_resumes_and_refuses_another_configuration(quick):
     assert json.loads((out / "table2.json").read_text())["rows"][0]["method"] == json.loads(before)["rows"][0]["method"]
     with pytest.raises(ConfigError, match="another configuration"):
         run_eval(eval_config("quick", frames=50), out, progress=False)
+
+
+def test_paper_ordering_lists_only_reversed_pairs():
+    from vipfluid.eval.paper import TABLE1, TABLE2, comparison_markdown, order_diff
+    paper = {"lores": 1.0, "fovfluid": 2.0, "vip": 3.0, "vip-tsp": 3.0}
+    assert order_diff({"lores": 5.0, "fovfluid": 6.0, "vip": 7.0, "vip-tsp": 6.5}, paper) == []   # scale-free
+    assert order_diff({"lores": 1.0, "fovfluid": 3.0, "vip": 2.0, "vip-tsp": 2.0}, paper) == [
+        "FovFluid > Ours (paper <)", "FovFluid > Ours-TSp (paper <)"]
+    assert order_diff({"lores": 1.0, "fovfluid": 1.0, "vip": None}, paper) == []         # ties, missing values
+    # the transcription: Table 2's speed-up is HiRes time / the method's, to the paper's rounding
+    for key, t in TABLE2.items():
+        for ms, sp in zip(t["ms"][:4], t["speedup"][:4]):
+            assert abs(t["ms"][4] / ms - sp) < 0.015, key
+    assert set(TABLE1) == {s for s, _ in TABLE2}
+    t1 = [{"scene": "faucet", "n_star": 16000, "method": m, "psnr_fovea": v, "psnr_salient": v, "psnr_overall": v,
+           "ssim_static": 0.5, "ssim_cumul": 0.5} for m, v in zip(("lores", "fovfluid", "vip", "vip-tsp", "hires"),
+                                                                 (30.0, 29.0, 31.0, 31.0, 100.0))]
+    md = comparison_markdown(t1, [])
+    assert "## Faucet, n* = 16k" in md
+    assert "| PSNR@fov | 30.00 / 29.00 / 31.00 / 31.00 | 31.89 / 32.86 / 32.90 / 32.72 | differs: LoRes > FovFluid" in md

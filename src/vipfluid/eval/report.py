@@ -40,6 +40,7 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
     from .harness import job_dir
     info = json.loads((out / "eval.json").read_text()).get("machine") or machine_info()
     t1, t2 = [], []
+    run_s = 0.0                                 # machine time of every finished run, whichever invocation ran it
     figs = out / "figures"
     figs.mkdir(exist_ok=True)
     fig_links = []
@@ -51,6 +52,7 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
                 missing.append(tag)            # not finished yet (--report on a partial evaluation)
                 continue
             res = {m: json.loads((job_dir(out, scene, n, m) / "result.json").read_text()) for m in cfg.methods}
+            run_s += sum(r.get("run_s", 0.0) for r in res.values())
             # ---- Table 1
             for m, r in res.items():
                 q = r["quality"]
@@ -136,11 +138,16 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
           f"tau: Eq. 11 with a = {clock['ptpe_a']}, b = {clock['ptpe_b']} on the run's fps mean and std.")
     p1 = write_table1(t1, out, h1)
     p2 = write_table2(t2, out, h2)
+    from .paper import comparison_markdown
+    paper_md = comparison_markdown(t1, t2)
+    _atomic(out / "paper.md", lambda tmp: Path(tmp).write_text(paper_md))
     lines = [f"# vipfluid eval", "", f"Command: `{command}`" if command else "", "",
              f"Machine: {machine}; {ran} run(s) computed in this invocation"
-             + (f", {wall_s:.0f} s wall." if wall_s is not None else "."), "",
+             + (f", {wall_s:.0f} s wall." if wall_s is not None else ".")
+             + f" The finished runs took {run_s:.0f} s ({run_s / 3600:.2f} h) in all (sum of their run_s).", "",
              f"- [Table 1 (quality)](table1.md) ([csv](table1.csv), [json](table1.json))",
              f"- [Table 2 (performance)](table2.md) ([csv](table2.csv), [json](table2.json))",
+             "- [Against the paper](paper.md): each row beside the paper's, with the methods' ordering",
              "- Compared frames: `compare/SCENE@N/reference.png` and `METHOD.png` (recompute the metrics with any tool)",
              "- Configuration and machine: [eval.json](eval.json); each run's full configuration and per-frame "
              "statistics: `runs/SCENE@N/METHOD/result.json`", ""]
