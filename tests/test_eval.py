@@ -55,6 +55,13 @@ def test_quick_preset_tables_are_complete_and_sane(quick):
         if link.startswith("figures"):
             assert (out / link).stat().st_size > 10_000
     assert "Ours-TSp" in (out / "table1.md").read_text() and "HiRes" in (out / "table2.md").read_text()
+    # the salient region is the top quarter of the fluid by the reference's F, not the ties of s = 1
+    import imageio.v3 as iio
+    rank = np.load(job_dir(out, "single-dam", cfg.n_stars[0], "hires") / "saliency_rank.npy")
+    mask = iio.imread(out / "compare" / tag / "mask-salient.png")[..., 0] > 127
+    assert mask.shape == rank.shape and not mask[~np.isfinite(rank)].any()
+    assert 0.25 <= mask.sum() / np.isfinite(rank).sum() < 0.27
+    assert "ranked by the HiRes saliency F" in (out / "table1.md").read_text()
     assert "paper.md" in report and "in all (sum of their run_s)" in report
     paper = (out / "paper.md").read_text()
     assert "| PSNR@salient |" in paper and "| runtime num. |" not in paper     # the paper has no n* = 500 row

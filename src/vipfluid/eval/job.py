@@ -24,9 +24,12 @@ def _render(renderer, state, **kw) -> np.ndarray:
     return renderer.render(state["x"], state["r"], level=state.get("level"), **kw)
 
 
-def reference_saliency(sim, width: int, height: int, gaze_sample) -> np.ndarray:
-    """The HiRes state's saliency per pixel, (H, W) float, NaN where no fluid is seen: the full
-    model (Eq. 1-9) on the particles, looked up through the G-buffer's particle id."""
+def reference_saliency(sim, width: int, height: int, gaze_sample) -> dict[str, np.ndarray]:
+    """The HiRes state's saliency per pixel, (H, W) float32, NaN where no fluid is seen: the full
+    model (Eq. 1-9) on the particles, looked up through the G-buffer's particle id. ``s`` is the
+    normalised saliency (Eq. 9's input, clamped to [0, 1]: the figures), ``F`` the unclamped
+    Eq. 1 value it comes from, which ranks the salient region without the ties of s = 1
+    (docs/decisions/eval-masks.md)."""
     from ..render.scene_view import camera_for, renderer_for
     from ..saliency import SaliencyConfig, SaliencyModel
     p, n, N = sim.particles, sim.particles.n, sim.cfg.n_levels
@@ -37,16 +40,32 @@ def reference_saliency(sim, width: int, height: int, gaze_sample) -> np.ndarray:
                           sim.table)
     model.set_level_range(0, N - 1)
     model.compute(p, n, sim.solver.rho, gb.gbuffer, cam, gaze_sample)
-    s = model.s.to_numpy()[:n]
     pid = gb.gbuffer.particle_id.to_numpy()
-    return np.where(pid >= 0, s[np.clip(pid, 0, max(n - 1, 0))], np.nan).astype(np.float32)
+    idx = np.clip(pid, 0, max(n - 1, 0))
+    return {k: np.where(pid >= 0, getattr(model, k).to_numpy()[:n][idx], np.nan).astype(np.float32) for k in ("s", "F")}
+
+
+def salient_rank(ref_dir: Path) -> tuple[np.ndarray, str]:
+    """The map that ranks Table 1's salient region and its name: the reference's F
+    (saliency_rank.npy) or, for a reference made before that file existed, its clamped s."""
+    if (ref_dir / "saliency_rank.npy").exists():
+        return np.load(ref_dir / "saliency_rank.npy"), "F"
+    return np.load(ref_dir / "saliency.npy"), "s"
+
+
+def quality_masks(shape_hw, rank: np.ndarray, gaze_px, fovea_px: float) -> dict:
+    """Table 1's regions: the foveal disc, the top quarter of the fluid by ``rank`` (the HiRes
+    saliency; fluid = the pixels where it is finite), and everything (None)."""
+    from ..metrics import foveal_mask, salient_mask
+    return {"fovea": foveal_mask(shape_hw, gaze_px, fovea_px),
+            "salient": salient_mask(rank, fluid_mask=np.isfinite(rank)), "overall": None}
 
 
 def quality(ref: np.ndarray, img: np.ndarray, saliency: np.ndarray, gaze_px, fovea_px: float) -> dict:
     """Table 1's metrics of ``img`` against ``ref`` (uint8 RGB)."""
-    from ..metrics import foveal_mask, psnr, salient_mask, ssim
+    from ..metrics import psnr, ssim
     out, capped = {}, []
-    masks = {"fovea": foveal_mask(ref.shape[:2], gaze_px, fovea_px), "salient": salient_mask(saliency), "overall": None}
+    masks = quality_masks(ref.shape[:2], saliency, gaze_px, fovea_px)
     for k, m in masks.items():
         r = psnr(ref, img, mask=m)
         out[f"psnr_{k}"] = r.value
@@ -115,8 +134,9 @@ def run(spec: dict) -> dict:
         if is_ref and k == cfg.compare_frame:
             gs = gaze.sample(sim.time, cam)
             sal = reference_saliency(sim, W, H, gs)
-            np.save(out / "saliency.npy", sal)
-            write_png(out / "saliency.png", _saliency_png(sal))
+            np.save(out / "saliency.npy", sal["s"])
+            np.save(out / "saliency_rank.npy", sal["F"])
+            write_png(out / "saliency.png", _saliency_png(sal["s"]))
             write_png(out / "reference.png", img)
             write_json_atomic(out / "reference.json", {"gaze_uv": [float(u) for u in gs.uv], "time": sim.time})
     run_s = time.perf_counter() - t0
@@ -127,7 +147,7 @@ def run(spec: dict) -> dict:
     ref_meta = json.loads((ref_dir / "reference.json").read_text())
     gaze_px = (ref_meta["gaze_uv"][0] * W, ref_meta["gaze_uv"][1] * H)
     fovea_px = fovea_radius_px(cam.fov_y_deg, H, cfg.fovea_deg)
-    sal = np.load(ref_dir / "saliency.npy")
+    sal, _ = salient_rank(ref_dir)
     conversion = None
     if is_ref:
         img = ref_img                     # HiRes against itself: the metric's sanity check (capped)

@@ -35,6 +35,33 @@ def perf_row(res: dict) -> dict:
             "_fps_model": m["fps_mean"]}
 
 
+def table1_quality(cfg: EvalConfig, out: Path, scene: str, n: int, res: dict) -> dict:
+    """Table 1's PSNRs and SSIM-static of every method, recomputed from the compared frames kept as
+    PNG (runs/.../compare.png, HiRes reference.png) and the reference's regions, so the table always
+    follows the current masks; the masks are written to compare/SCENE@N/mask-*.png (white = in)."""
+    from ..metrics import fovea_radius_px
+    from ..render.io import write_png
+    from .harness import job_dir
+    from .job import _read_png, quality, quality_masks, salient_rank
+    ref_dir = job_dir(out, scene, n, "hires")
+    ref = _read_png(ref_dir / "reference.png")
+    meta = json.loads((ref_dir / "reference.json").read_text())
+    H, W = ref.shape[:2]
+    gaze_px = (meta["gaze_uv"][0] * W, meta["gaze_uv"][1] * H)
+    from ..scenes import load_scene
+    fovea_px = fovea_radius_px(load_scene(scene).camera.fov_y_deg, H, cfg.fovea_deg)   # as the job's camera_for
+    rank, rank_name = salient_rank(ref_dir)
+    cdir = out / "compare" / f"{scene}@{n}"
+    cdir.mkdir(parents=True, exist_ok=True)
+    for k, m in quality_masks((H, W), rank, gaze_px, fovea_px).items():
+        if m is not None:
+            write_png(cdir / f"mask-{k}.png", np.repeat((m * 255).astype(np.uint8)[..., None], 3, axis=-1))
+    q = {m: quality(ref, _read_png(job_dir(out, scene, n, m) / "compare.png"), rank, gaze_px, fovea_px) for m in res}
+    for v in q.values():
+        v["salient_rank"] = rank_name
+    return q
+
+
 def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | None = None, ran: int = 0) -> dict:
     from ..io.output import _atomic, machine_info
     from .harness import job_dir
@@ -53,12 +80,13 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
                 continue
             res = {m: json.loads((job_dir(out, scene, n, m) / "result.json").read_text()) for m in cfg.methods}
             run_s += sum(r.get("run_s", 0.0) for r in res.values())
-            # ---- Table 1
+            # ---- Table 1: from the kept PNGs and the reference's masks (written beside them)
+            qual = table1_quality(cfg, out, scene, n, res)
             for m, r in res.items():
-                q = r["quality"]
+                q = qual[m]
                 t1.append({"scene": scene, "n_star": n, "method": m, **{k: q[k] for k in
-                           ("psnr_fovea", "psnr_salient", "psnr_overall", "ssim_static", "ssim_cumul")},
-                           "capped": q["capped"]})
+                           ("psnr_fovea", "psnr_salient", "psnr_overall", "ssim_static")},
+                           "ssim_cumul": r["quality"]["ssim_cumul"], "capped": q["capped"], "_rank": q["salient_rank"]})
             # ---- Table 2
             rows = {m: perf_row(r) for m, r in res.items()}
             ref = rows["hires"]
@@ -128,10 +156,15 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
     if not t2:
         raise ConfigError(f"--out: no finished scene and n* in {out} yet")
     clock = t2 and json.loads((job_dir(out, t2[0]["scene"], t2[0]["n_star"], "hires") / "result.json").read_text())["temporal"]
+    old_refs = sorted({f"{r['scene']}@{r['n_star']}" for r in t1 if r.get("_rank") == "s"})
+    ranked_by_s = f" (ranked by the clamped s for {', '.join(old_refs)}: reference made before F was kept)" if old_refs else ""
+    for r in t1:
+        r.pop("_rank", None)
     machine = f"{info.get('cpu_model', '?')}, {info.get('cpu_count', '?')} CPUs, backend {cfg.arch}"
     h1 = (f"Quality against HiRes (§5.2.1): {cfg.width}x{cfg.height} px, checkpoint frame {cfg.checkpoint_frame}, "
           f"compared {cfg.compare_after} frames later; PSNR fovea = {cfg.fovea_deg}° radius around the gaze, salient = "
-          f"top quarter of the HiRes saliency over the fluid; SSIM-cumul over frames 1-{cfg.frames}. Machine: {machine}.")
+          f"top quarter of the fluid pixels ranked by the HiRes saliency F (Eq. 1, before the clamp to s <= 1; "
+          f"eval-masks.md){ranked_by_s}; SSIM-cumul over frames 1-{cfg.frames}. Machine: {machine}.")
     h2 = (f"Performance (§5.2.2) over {cfg.frames} frames (frame 1, JIT compilation, excluded). Wall: median time "
           f"per frame measured on {machine} (fps δ and τ from every frame). Model: the deterministic model clock, {clock['clock_c0_ms']:.2f} ms + {clock['clock_c1_us']:.4f} us "
           f"per solved particle + {clock['clock_c2_us']:.4f} us per particle (docs/decisions/temporal-clock.md). "
