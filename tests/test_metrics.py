@@ -161,7 +161,7 @@ def test_plots_write_pngs(tmp_path):
     series = {m: {"particles": rng.random(30) * 1e4, "ms": rng.random(30) * 40, "tau": rng.normal(0, 5, 30)}
               for m in ("vip", "lores", "hires")}
     p = plot_series(series, tmp_path / "series.png", title="SingleDam")
-    assert iio.imread(p).shape[:2] == (40 + 220 * 3, 900)
+    assert iio.imread(p).shape[:2] == (80 + 220 * 3, 900)
 
     img, sal = rng.random((30, 40, 3)), rng.random((30, 40))
     sal[:10] = np.nan

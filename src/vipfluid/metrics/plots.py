@@ -46,24 +46,27 @@ def plot_series(per_method: dict[str, dict[str, np.ndarray]], out_png, keys=("pa
 
     ``per_method[method][key]`` is a 1-D array over frames (NaN for frames without a value); a
     method lacking a key is left out of that panel. τ panels get the τ = 0 threshold line.
-    The PNG is 900 x (40 + 220 len(keys)) px.
+    The PNG is 900 x (80 + 220 len(keys)) px.
     """
-    fig = _figure(900, 40 + 220 * len(keys))
+    fig = _figure(900, 80 + 220 * len(keys))
+    fig.set_layout_engine("constrained")       # room for the title and the legend above the panels
     axes = fig.subplots(len(keys), 1, sharex=True, squeeze=False)[:, 0]
     for ax, key in zip(axes, keys):
         for m in _methods(list(per_method)):
             if key in per_method[m]:
                 y = np.asarray(per_method[m][key], dtype=float)
-                ax.plot(np.arange(len(y)), y, lw=1.2, color=_COLOURS.get(m), label=display_name(m))
+                ax.plot(np.arange(len(y)), y, lw=1.2, color=_COLOURS.get(m), label=display_name(m),
+                        ls="--" if m == "vip-tsp" else "-")   # dashed: visible where it equals vip
         if key.startswith("tau"):
             ax.axhline(0.0, color="k", lw=0.8, ls="--")
         ax.set_ylabel(_SERIES_LABELS.get(key, key))
         ax.grid(alpha=0.3)
-    axes[0].legend(loc="lower right", bbox_to_anchor=(1.0, 1.0), ncols=max(1, len(per_method)), fontsize=8,
-                   frameon=False, borderaxespad=0.2)
-    axes[0].set_title(title or "", loc="left")
+    if title:
+        fig.suptitle(title, x=0.01, ha="left", fontsize=10, wrap=True)
+    handles, labels = axes[0].get_legend_handles_labels()
+    if handles:
+        fig.legend(handles, labels, loc="outside lower center", ncols=max(1, len(labels)), fontsize=8, frameon=False)
     axes[-1].set_xlabel("frame")
-    fig.tight_layout()
     return _save(fig, out_png)
 
 
@@ -175,7 +178,11 @@ def ptpe_heatmap(out_png, a: float = PAPER_A, b: float = PAPER_B, mu_range=(10.0
             transform=ax.transData + ScaledTranslation(0, 4 / DPI, fig.dpi_scale_trans))
     sd, sm = np.meshgrid(np.arange(0, 21, 5), np.arange(10, 51, 10))
     ax.scatter(sd, sm, s=10, color="0.35", zorder=3, clip_on=False, label="pilot-study configurations")
+    groups: dict[tuple[float, float], list[str]] = {}    # methods on the same point share one label
     for label, (mu_p, delta_p) in pts.items():
+        groups.setdefault((round(mu_p, 1), round(delta_p, 1)), []).append(label)
+    for (mu_p, delta_p), labels in groups.items():
+        label = ", ".join(labels)
         ax.scatter([delta_p], [mu_p], s=50, marker="o", edgecolor="k", facecolor="yellow", zorder=4)
         ax.annotate(label, (delta_p, mu_p), xytext=(5, 5), textcoords="offset points", fontsize=8,
                     bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.7))
@@ -183,7 +190,7 @@ def ptpe_heatmap(out_png, a: float = PAPER_A, b: float = PAPER_B, mu_range=(10.0
     ax.set_ylim(m0, m1)
     ax.set_xlabel("fps standard deviation δ")
     ax.set_ylabel("fps mean μ")
-    ax.set_title(title or f"PTPE model (Eq. 11), a = {a:g}, b = {b:g}")
+    ax.set_title(title or f"PTPE model (Eq. 11), a = {a:g}, b = {b:g}", fontsize=9)
     ax.legend(loc="lower right", fontsize=8, framealpha=0.85)
     fig.tight_layout()
     return _save(fig, out_png)
