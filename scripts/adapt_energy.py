@@ -6,8 +6,8 @@
 A variant is a method with options: ``freeze=F`` stops split and merge after frame F (the levels
 stay as they are), ``hysteresis=H`` sets the coarsening margin of the target level (levels;
 Simulation.level_hysteresis, default 0.5), ``relax=K`` sets ``relax_iterations``. Printed per
-variant over frames 150-end: mean kinetic energy 1/2 sum m v^2 (J), median of the largest speed,
-mean substeps, mean splits + merges per frame (frames 100-end) and the mass fraction above
+variant after frame 150: mean kinetic energy 1/2 sum m v^2 (J), median of the largest speed,
+mean substeps, mean splits + merges per frame (after frame 100) and the mass fraction above
 ``--high`` metres. Used for the closing note of issue 6 (docs/results/eval-paper-16000/README.md).
 """
 from __future__ import annotations
@@ -21,7 +21,12 @@ from pathlib import Path
 import numpy as np
 
 
-def run(variant: str, scene: str, n_star: int, frames: int, high: float, threads: int) -> dict:
+def window(rows: list, start: int) -> list:
+    """Rows from frame ``start`` + 1 on, or the second half of a shorter run."""
+    return rows[start:] if len(rows) > start else rows[len(rows) // 2:]
+
+
+def run(variant: str, scene: str, n_star: int, frames: int, high: float) -> dict:
     from vipfluid import Simulation
     method, _, opts = variant.partition(":")
     kv = dict(o.split("=", 1) for o in opts.split(",") if o)
@@ -42,9 +47,8 @@ def run(variant: str, scene: str, n_star: int, frames: int, high: float, threads
         rows.append({"frame": s.frame, "ke": 0.5 * float(np.sum(m * np.sum(v * v, 1))), "vmax": s.max_speed,
                      "substeps": s.substeps, "events": s.splits + s.merges,
                      "high": float(np.sum(m[x[:, 1] > high]) / np.sum(m))})
-    late = rows[150:] or rows[len(rows) // 2:]
-    mid = rows[100:] or rows[len(rows) // 2:]
-    return {"variant": variant, "ke": st.mean(r["ke"] for r in late), "vmax": st.median(r["vmax"] for r in late),
+    late, mid = window(rows, 150), window(rows, 100)
+    return {"variant": variant, "late": late[0]["frame"], "mid": mid[0]["frame"], "ke": st.mean(r["ke"] for r in late), "vmax": st.median(r["vmax"] for r in late),
             "substeps": st.mean(r["substeps"] for r in late), "events": st.mean(r["events"] for r in mid),
             "high": st.mean(r["high"] for r in late), "rows": rows}
 
@@ -61,11 +65,9 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     from vipfluid import backend
     backend.init("cpu", threads=a.threads)
-    res = [run(v, a.scene, a.n_star, a.frames, a.high, a.threads) for v in a.variants]
-    late = "150" if a.frames > 150 else str(a.frames // 2 + 1)
-    mid = "100" if a.frames > 100 else str(a.frames // 2 + 1)
-    print(f"{a.scene}, n* = {a.n_star}, {a.frames} frames; KE, max speed, substeps and mass over frames {late}-{a.frames},"
-          f" splits+merges over frames {mid}-{a.frames}")
+    res = [run(v, a.scene, a.n_star, a.frames, a.high) for v in a.variants]
+    print(f"{a.scene}, n* = {a.n_star}, {a.frames} frames; KE, max speed, substeps and mass over frames "
+          f"{res[0]['late']}-{a.frames}, splits+merges over frames {res[0]['mid']}-{a.frames}")
     print(f"| variant | KE (J) | max speed (m/s) | substeps | splits+merges / frame | mass above {a.high} m |")
     print("|---|---:|---:|---:|---:|---:|")
     for r in res:

@@ -49,7 +49,7 @@ def plot_series(per_method: dict[str, dict[str, np.ndarray]], out_png, keys=("pa
     The PNG is 900 x (80 + 220 len(keys)) px.
     """
     fig = _figure(900, 80 + 220 * len(keys))
-    fig.set_layout_engine("constrained")       # room for the title and the legend above the panels
+    fig.set_layout_engine("constrained")       # room for the title above and the legend below the panels
     axes = fig.subplots(len(keys), 1, sharex=True, squeeze=False)[:, 0]
     for ax, key in zip(axes, keys):
         for m in _methods(list(per_method)):
