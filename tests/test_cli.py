@@ -145,3 +145,49 @@ def test_run_render_and_render_after_the_fact(tmp_path):
 def test_render_refuses_a_non_run_directory(tmp_path):
     r = _cli("render", str(tmp_path))
     assert r.returncode == 2 and "manifest.json" in r.stderr and "Traceback" not in r.stderr
+
+
+def _step_raising_at(monkeypatch, frame, exc):
+    """Make Simulation.step raise `exc` when it would compute frame `frame`."""
+    from vipfluid.simulation import Simulation
+    real = Simulation.step
+
+    def step(self):
+        if self.frame + 1 == frame:
+            raise exc
+        return real(self)
+    monkeypatch.setattr(Simulation, "step", step)
+
+
+def test_a_run_that_raises_is_recorded_failed(tmp_path, monkeypatch, capsys):
+    out = tmp_path / "fail"
+    _step_raising_at(monkeypatch, 3, RuntimeError("solver exploded"))
+    rc = main(["run", "--method", "lores", "--n-star", "200", "--frames", "6", "--save-every", "1",
+               "--out", str(out), "--quiet"])
+    assert rc != 0
+    err = capsys.readouterr().err
+    assert "RuntimeError: solver exploded" in err and "frame 3" in err
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["status"] == "failed"
+    assert man["error"]["type"] == "RuntimeError" and man["error"]["message"] == "solver exploded"
+    assert man["error"]["frame"] == 3 and "Traceback" in man["error"]["traceback"]
+    assert man["summary"]["frames"] == 2
+    # what it wrote before the error stays
+    rows = list(csv.DictReader(open(out / "frames.csv")))
+    assert [r["frame"] for r in rows] == ["1", "2"]
+    assert sorted(p.name for p in (out / "particles").iterdir()) == [f"frame_{i:05d}.npz" for i in range(3)]
+    report = (out / "report.md").read_text()
+    assert "**failed**" in report and "solver exploded" in report
+    assert not list(out.rglob("*.tmp"))
+
+
+def test_an_interrupted_run_is_recorded_interrupted(tmp_path, monkeypatch):
+    out = tmp_path / "int"
+    _step_raising_at(monkeypatch, 3, KeyboardInterrupt())
+    rc = main(["run", "--method", "lores", "--n-star", "200", "--frames", "6", "--out", str(out), "--quiet"])
+    assert rc == 130
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["status"] == "interrupted" and man["error"]["frame"] == 3
+    assert man["summary"]["frames"] == 2
+    assert len(list(csv.DictReader(open(out / "frames.csv")))) == 2
+    assert "**interrupted**" in (out / "report.md").read_text()

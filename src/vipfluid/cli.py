@@ -192,15 +192,15 @@ def _run(args) -> int:
                 "save_every": args.save_every, "export": args.export, "config": sim.describe(),
                 "render": render.describe() if render else None}
     writer.begin(manifest)
-    writer.snapshot(0, 0.0, sim.state())
     stats = []
-    status = "complete"
+    status, error, rc = "complete", None, 0
     t0 = time.perf_counter()
     bar = None
     if not args.quiet:
         from tqdm import tqdm
         bar = tqdm(total=frames, unit="frame", desc=f"{scene.name} {args.method}", file=sys.stderr)
     try:
+        writer.snapshot(0, 0.0, sim.state())
         for f in range(frames):
             s = sim.step()
             stats.append(s)
@@ -215,22 +215,40 @@ def _run(args) -> int:
                 bar.update(1)
     except KeyboardInterrupt:
         status = "interrupted"
-        raise
-    except FloatingPointError as err:
-        status = "failed"
-        print(f"vipfluid: error: {err}", file=sys.stderr)
-        return 1
+        error = {"type": "KeyboardInterrupt", "message": "interrupted by the user", "frame": len(stats) + 1}
+        raise       # main() prints one line and exits 130
+    except Exception as err:     # any error ends the run as `failed`, recorded and reported
+        import traceback
+        status, rc = "failed", 1
+        error = {"type": type(err).__name__, "message": str(err), "frame": len(stats) + 1,
+                 "traceback": traceback.format_exc()}
+        print(f"vipfluid: error: frame {len(stats) + 1}: {type(err).__name__}: {err} "
+              f"(run recorded as failed in {writer.out / 'manifest.json'}, with the traceback)", file=sys.stderr)
     finally:
         if bar:
             bar.close()
+        summary = _finish(writer, render, sim, stats, time.perf_counter() - t0, status, error)
+    if status == "complete":
+        _print_summary(summary, args.out)
+    return rc
+
+
+def _finish(writer, render, sim, stats, wall_s: float, status: str, error: dict | None) -> dict:
+    """Close the videos and write the manifest's final status, summary and error. Runs after a
+    failure too, so what it can not compute is recorded instead of hiding the first error."""
+    summary: dict = {"frames": len(stats)}
+    try:
         if render:
             render.close(ok=status == "complete")
-        summary = summarize(sim, stats, time.perf_counter() - t0)
+        summary = summarize(sim, stats, wall_s)
         if render:
             summary["render_ms_median"] = render.median_ms()
-        writer.end(summary, status)
-    _print_summary(summary, args.out)
-    return 0
+    except Exception as err:
+        if status == "complete":
+            raise
+        summary["summary_error"] = f"{type(err).__name__}: {err}"
+    writer.end(summary, status, error=error)
+    return summary
 
 
 class _FrameRenderer:

@@ -8,7 +8,9 @@ Layout::
     DIR/vtk/frame_NNNNN.vtu + DIR/vtk/particles.pvd   with --export vtk (ParaView)
 
 Every file but the streamed CSV is written to a temporary name and renamed into place, so an
-interrupted run never leaves a half-written file; the manifest says ``running`` until the end.
+interrupted run never leaves a half-written file. The manifest says ``running`` until the end,
+then ``complete``, ``failed`` (with ``error``: the exception, its message, the frame and the
+traceback) or ``interrupted`` (Ctrl-C); a failed or interrupted run keeps everything it wrote.
 """
 from __future__ import annotations
 
@@ -31,6 +33,9 @@ FRAME_COLUMNS = ["frame", "sim_time", "wall_ms", "particles", "mass", "density_e
                  "iterations", "substeps", "dt_min", "emitted", "removed", "max_neighbors", "max_speed", "render_ms",
                  "particles_per_level", "s_mean", "s_max", "f_a_mean", "f_m_mean", "f_T_mean", "splits", "merges",
                  "adapt_ms", "clock", "clock_ms", "tau", "beta", "active_fraction", "warnings"]
+
+
+RUN_STATUSES = ("running", "complete", "failed", "interrupted")
 
 
 def _atomic(path: Path, write) -> None:
@@ -171,12 +176,18 @@ class RunWriter:
             Path(tmp).write_text(xml)
         _atomic(self.out / "vtk" / "particles.pvd", w)
 
-    def end(self, summary: dict, status: str = "complete") -> None:
+    def end(self, summary: dict, status: str = "complete", error: dict | None = None) -> None:
+        """Final status: ``complete``, ``failed`` (``error`` names the exception, its message, the
+        frame it ended and its traceback) or ``interrupted`` (Ctrl-C). The files written so far stay."""
+        if status not in RUN_STATUSES:
+            raise ValueError(f"status: expected one of {', '.join(RUN_STATUSES)}, got {status!r}")
         if self._csv is not None:
             self._csv_file.close()
             self._csv = None
         self.manifest.update(status=status, summary=summary,
                              finished=datetime.now(timezone.utc).isoformat(timespec="seconds"))
+        if error is not None:
+            self.manifest["error"] = error
         write_json_atomic(self.out / "manifest.json", self.manifest)
         text = report_markdown(self.manifest)
         _atomic(self.out / "report.md", lambda tmp: Path(tmp).write_text(text))
@@ -192,6 +203,9 @@ def report_markdown(man: dict) -> str:
              f"- n* = {c.get('n_star')}, seed {c.get('seed')}, arch {c.get('arch')}, "
              f"{m.get('cpu_model', m.get('processor', '?'))} ({m.get('cpu_count')} cores), "
              f"taichi {m.get('versions', {}).get('taichi')}", ""]
+    if err := man.get("error"):
+        lines += [f"**Run {man.get('status')} at frame {err.get('frame')}: {err.get('type')}: {err.get('message')}** "
+                  "(the traceback is in manifest.json; the files below are what was written before).", ""]
     if s.get("frames"):
         rows = [("frames", s["frames"]), ("simulated time (s)", f"{s['sim_time']:.3f}"),
                 ("wall time (s)", f"{s['wall_s']:.1f}"), ("ms per frame (median)", f"{s['ms_per_frame_median']:.1f}"),
