@@ -191,3 +191,30 @@ def test_an_interrupted_run_is_recorded_interrupted(tmp_path, monkeypatch):
     assert man["summary"]["frames"] == 2
     assert len(list(csv.DictReader(open(out / "frames.csv")))) == 2
     assert "**interrupted**" in (out / "report.md").read_text()
+
+
+def test_frames_csv_columns_come_from_framestats(tmp_path):
+    import dataclasses
+    import re
+    from pathlib import Path
+
+    from vipfluid.io import RunWriter
+    from vipfluid.io.output import EXTRA_FRAME_COLUMNS, frame_columns
+    from vipfluid.simulation import FrameStats
+    names = [f.name for f in dataclasses.fields(FrameStats)]
+    assert frame_columns() == names + list(EXTRA_FRAME_COLUMNS)
+    w = RunWriter(tmp_path / "w")
+    w.begin({})
+    st = FrameStats(frame=1, sim_time=0.1, wall_ms=2.0, particles=3, mass=1.0, density_error=0.0,
+                    density_error_max=0.0, iterations=1, substeps=1, dt_min=0.1, emitted=0, removed=0,
+                    max_neighbors=0, max_speed=0.0)
+    w.frame(st.row())
+    with pytest.raises(ValueError, match="no_such_column"):
+        w.frame({**st.row(), "no_such_column": 1})          # never dropped silently
+    w.end({"frames": 0})
+    rows = list(csv.DictReader(open(tmp_path / "w" / "frames.csv")))
+    assert list(rows[0]) == frame_columns() and len(rows) == 1
+    # the README's list of columns is the same list
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    listed = re.search(r"\| `frames.csv` \|[^\n]*?`(frame, [^`]*)`", readme).group(1)
+    assert listed.split(", ") == frame_columns()

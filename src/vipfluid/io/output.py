@@ -29,10 +29,17 @@ import numpy as np
 
 from ..config import ConfigError
 
-FRAME_COLUMNS = ["frame", "sim_time", "wall_ms", "particles", "mass", "density_error", "density_error_max",
-                 "iterations", "substeps", "dt_min", "emitted", "removed", "max_neighbors", "max_speed", "render_ms",
-                 "particles_per_level", "s_mean", "s_max", "f_a_mean", "f_m_mean", "f_T_mean", "splits", "merges",
-                 "adapt_ms", "clock", "clock_ms", "tau", "beta", "active_fraction", "warnings"]
+# frames.csv: one column per FrameStats field (the one definition, vipfluid/simulation.py), in its
+# order, then the columns `vipfluid run` adds beside the simulation's own
+EXTRA_FRAME_COLUMNS = ("render_ms",)     # ms to render the frame's first view (--render), else empty
+
+
+def frame_columns() -> list[str]:
+    """The columns of frames.csv, derived from :class:`vipfluid.simulation.FrameStats`."""
+    from dataclasses import fields
+
+    from ..simulation import FrameStats
+    return [f.name for f in fields(FrameStats)] + list(EXTRA_FRAME_COLUMNS)
 
 
 RUN_STATUSES = ("running", "complete", "failed", "interrupted")
@@ -138,11 +145,18 @@ class RunWriter:
         write_json_atomic(self.out / "manifest.json", self.manifest)
         f = open(self.out / "frames.csv", "w", newline="")
         self._csv_file = f
-        self._csv = csv.DictWriter(f, fieldnames=FRAME_COLUMNS, extrasaction="ignore")
+        self.columns = frame_columns()
+        self._csv = csv.DictWriter(f, fieldnames=self.columns)
         self._csv.writeheader()
         f.flush()
 
     def frame(self, row: dict) -> None:
+        """One row of frames.csv. A key that is not a column is an error, never dropped; a missing
+        column is written empty."""
+        unknown = [k for k in row if k not in self.columns]
+        if unknown:
+            raise ValueError(f"frames.csv: no column for {', '.join(map(repr, unknown))} (columns come from "
+                             "FrameStats and EXTRA_FRAME_COLUMNS in vipfluid/io/output.py)")
         r = {k: (f"{v:.9g}" if isinstance(v, float) else v) for k, v in row.items()}
         self._csv.writerow(r)
         self._csv_file.flush()
@@ -206,7 +220,9 @@ def report_markdown(man: dict) -> str:
     if err := man.get("error"):
         lines += [f"**Run {man.get('status')} at frame {err.get('frame')}: {err.get('type')}: {err.get('message')}** "
                   "(the traceback is in manifest.json; the files below are what was written before).", ""]
-    if s.get("frames"):
+    if s.get("summary_error"):
+        lines += [f"The summary could not be computed: {s['summary_error']}.", ""]
+    if s.get("frames") and "sim_time" in s:
         rows = [("frames", s["frames"]), ("simulated time (s)", f"{s['sim_time']:.3f}"),
                 ("wall time (s)", f"{s['wall_s']:.1f}"), ("ms per frame (median)", f"{s['ms_per_frame_median']:.1f}"),
                 ("particles (final / mean)", f"{s['particles_final']} / {s['particles_mean']:.0f}"),
