@@ -100,6 +100,81 @@ def _bbox(cam: ti.template(), c: ti.math.vec3, r: ti.f32) -> ti.math.ivec4:
                          ti.min(h, ti.cast(ti.floor(fy1), ti.i32) + 1))
 
 
+@ti.func
+def _bbox_ellipsoid(cam: ti.template(), c: ti.math.vec3, S: ti.math.mat3) -> ti.math.ivec4:
+    """As :func:`_bbox` for the ellipsoid {p : (p - c)^T S^-1 (p - c) <= 1} (eye space, S the
+    symmetric shape matrix R diag(a^2) R^T): a plane through the eye with normal n is tangent where
+    (n.c)^2 = n^T S n (the dual quadric), so the planes x = k z satisfy
+    k^2 (cz^2 - Szz) - 2 k (cx cz - Sxz) + cx^2 - Sxx = 0. S = r^2 I gives :func:`_bbox`.
+    Requires cz > sqrt(Szz)."""
+    fc = cam[4]
+    wh = cam[5]
+    den = c.z * c.z - S[2, 2]
+    bx = c.x * c.z - S[0, 2]
+    by = c.y * c.z - S[1, 2]
+    sx = ti.sqrt(ti.max(bx * bx - den * (c.x * c.x - S[0, 0]), 0.0))
+    sy = ti.sqrt(ti.max(by * by - den * (c.y * c.y - S[1, 1]), 0.0))
+    kx0 = (bx - sx) / den
+    kx1 = (bx + sx) / den
+    ky0 = (by - sy) / den
+    ky1 = (by + sy) / den
+    fx0 = ti.math.clamp(fc[1] + fc[0] * kx0, -1.0, wh[0] + 1.0)
+    fx1 = ti.math.clamp(fc[1] + fc[0] * kx1, -1.0, wh[0] + 1.0)
+    fy0 = ti.math.clamp(fc[2] - fc[0] * ky1, -1.0, wh[1] + 1.0)
+    fy1 = ti.math.clamp(fc[2] - fc[0] * ky0, -1.0, wh[1] + 1.0)
+    w = ti.cast(wh[0], ti.i32)
+    h = ti.cast(wh[1], ti.i32)
+    return ti.math.ivec4(ti.max(0, ti.cast(ti.floor(fx0), ti.i32)),
+                         ti.min(w, ti.cast(ti.floor(fx1), ti.i32) + 1),
+                         ti.max(0, ti.cast(ti.floor(fy0), ti.i32)),
+                         ti.min(h, ti.cast(ti.floor(fy1), ti.i32) + 1))
+
+
+@ti.func
+def _eye_basis(cam: ti.template()) -> ti.math.mat3:
+    """Rows (right, up, forward): world -> eye rotation."""
+    return ti.Matrix.rows([cam[1], cam[2], cam[3]])
+
+
+@ti.func
+def _splat_setup(aniso: ti.template(), cam: ti.template(), x_in: ti.template(), r_in: ti.template(),
+                 ell_M: ti.template(), ell_S: ti.template(), i: ti.i32):
+    """Per particle: (ok, centre, radius, M, bbox) of its splat in eye space. Spheres: the centre,
+    r, M = I. Ellipsoids (Yu & Turk 2013): the ray t D meets {|M (p - c)| <= 1} where the unit
+    sphere meets the ray t (M D) from the transformed centre M c, so :func:`_sphere_hit` with
+    (M c, 1, M D) gives the same ray parameters t (eye depths); ``centre`` is then M c."""
+    near = cam[5][2]
+    c = _to_eye(cam, x_in[i])
+    r = r_in[i]
+    M = ti.Matrix.identity(ti.f32, 3)
+    bb = ti.math.ivec4(0, 0, 0, 0)
+    ok = 0
+    cc = c
+    rr = r
+    if ti.static(aniso):
+        B = _eye_basis(cam)
+        S = B @ ell_S[i] @ B.transpose()
+        if r > 0.0 and c.z - ti.sqrt(ti.max(S[2, 2], 0.0)) > near:
+            ok = 1
+            M = B @ ell_M[i] @ B.transpose()
+            bb = _bbox_ellipsoid(cam, c, S)
+            cc = M @ c
+            rr = 1.0
+    else:
+        if r > 0.0 and c.z - r > near:
+            ok = 1
+            bb = _bbox(cam, c, r)
+    return ok, cc, rr, M, bb
+
+
+@ti.func
+def _splat_ray(aniso: ti.template(), M: ti.math.mat3, D: ti.math.vec3) -> ti.math.vec3:
+    out = D
+    if ti.static(aniso):
+        out = M @ D
+    return out
+
+
 # ----------------------------------------------------------------------------------------------
 # particle upload (numpy -> fixed-capacity fields; ndarray args compile once per dtype)
 @ti.kernel
@@ -218,36 +293,33 @@ def _kernel_clear(depth_bits_out: ti.template(), id_out: ti.template(), thick_ou
 
 
 @ti.kernel
-def _kernel_splat_depth(n: ti.i32, cam: ti.template(), x_in: ti.template(), r_in: ti.template(),
+def _kernel_splat_depth(n: ti.i32, aniso: ti.template(), cam: ti.template(), x_in: ti.template(),
+                        r_in: ti.template(), ell_M: ti.template(), ell_S: ti.template(),
                         env_depth_in: ti.template(), depth_bits_out: ti.template()):
-    """Depth pass: nearest sphere hit per pixel, depth-tested against the environment."""
-    near = cam[5][2]
+    """Depth pass: nearest sphere (or, ``aniso``, ellipsoid: ``ell_M``, ``ell_S`` per particle in
+    world space, see :func:`_splat_setup`) hit per pixel, depth-tested against the environment."""
     for i in range(n):
-        c = _to_eye(cam, x_in[i])
-        r = r_in[i]
-        if r > 0.0 and c.z - r > near:
-            bb = _bbox(cam, c, r)
+        ok, cc, rr, M, bb = _splat_setup(aniso, cam, x_in, r_in, ell_M, ell_S, i)
+        if ok == 1:
             for py in range(bb[2], bb[3]):
                 for px in range(bb[0], bb[1]):
-                    h = _sphere_hit(c, r, _ray(cam, px + 0.5, py + 0.5))
+                    h = _sphere_hit(cc, rr, _splat_ray(aniso, M, _ray(cam, px + 0.5, py + 0.5)))
                     if h[0] > 0.5 and h[1] < env_depth_in[py, px]:
                         ti.atomic_min(depth_bits_out[py, px], ti.bit_cast(h[1], ti.i32))
 
 
 @ti.kernel
-def _kernel_resolve_id(n: ti.i32, cam: ti.template(), x_in: ti.template(), r_in: ti.template(),
+def _kernel_resolve_id(n: ti.i32, aniso: ti.template(), cam: ti.template(), x_in: ti.template(),
+                       r_in: ti.template(), ell_M: ti.template(), ell_S: ti.template(),
                        depth_bits_in: ti.template(), id_out: ti.template()):
     """Second pass: the lowest index whose sphere depth equals the buffer's (relative 1e-6, a few
     ulps, in case the two kernels round differently) owns the pixel. Deterministic."""
-    near = cam[5][2]
     for i in range(n):
-        c = _to_eye(cam, x_in[i])
-        r = r_in[i]
-        if r > 0.0 and c.z - r > near:
-            bb = _bbox(cam, c, r)
+        ok, cc, rr, M, bb = _splat_setup(aniso, cam, x_in, r_in, ell_M, ell_S, i)
+        if ok == 1:
             for py in range(bb[2], bb[3]):
                 for px in range(bb[0], bb[1]):
-                    h = _sphere_hit(c, r, _ray(cam, px + 0.5, py + 0.5))
+                    h = _sphere_hit(cc, rr, _splat_ray(aniso, M, _ray(cam, px + 0.5, py + 0.5)))
                     if h[0] > 0.5:
                         z = ti.bit_cast(depth_bits_in[py, px], ti.f32)
                         if ti.abs(h[1] - z) <= 1e-6 * z:
@@ -255,20 +327,19 @@ def _kernel_resolve_id(n: ti.i32, cam: ti.template(), x_in: ti.template(), r_in:
 
 
 @ti.kernel
-def _kernel_splat_thickness(n: ti.i32, cam: ti.template(), x_in: ti.template(), r_in: ti.template(),
+def _kernel_splat_thickness(n: ti.i32, aniso: ti.template(), cam: ti.template(), x_in: ti.template(),
+                            r_in: ti.template(), ell_M: ti.template(), ell_S: ti.template(),
                             env_depth_in: ti.template(), thick_out: ti.template()):
-    """Thickness pass: sum of chord lengths 2 sqrt(r^2 - d^2) of all spheres along the pixel ray,
-    each chord clipped at the environment surface (fluid behind a box does not count)."""
-    near = cam[5][2]
+    """Thickness pass: sum of chord lengths (t_far - t_near) |D| of all spheres (ellipsoids) along
+    the pixel ray, each chord clipped at the environment surface (fluid behind a box does not
+    count)."""
     for i in range(n):
-        c = _to_eye(cam, x_in[i])
-        r = r_in[i]
-        if r > 0.0 and c.z - r > near:
-            bb = _bbox(cam, c, r)
+        ok, cc, rr, M, bb = _splat_setup(aniso, cam, x_in, r_in, ell_M, ell_S, i)
+        if ok == 1:
             for py in range(bb[2], bb[3]):
                 for px in range(bb[0], bb[1]):
                     D = _ray(cam, px + 0.5, py + 0.5)
-                    h = _sphere_hit(c, r, D)
+                    h = _sphere_hit(cc, rr, _splat_ray(aniso, M, D))
                     if h[0] > 0.5:
                         t1 = ti.min(h[2], env_depth_in[py, px])
                         if t1 > h[1]:

@@ -93,6 +93,8 @@ class _PixelBuffers:
                                thickness=ti.field(f32, shape=(H, W)),
                                particle_id=ti.field(i32, shape=(H, W)))
         self.image = ti.field(i32, shape=(H, W * n_eyes))      # packed sRGB8: r | g<<8 | b<<16
+        self.diffuse_fixed = ti.field(i32, shape=(H, W))      # diffuse coverage, fixed point
+        self.dummy_mat = ti.Matrix.field(3, 3, f32, shape=1)   # ellipsoid args of the sphere path
         self.owner = None                                       # id of the Renderer that uploaded
 
 
@@ -154,6 +156,8 @@ class Renderer:
         self._b = _pooled(key, make) if self.share_buffers else make()
         self._p: _ParticleBuffers | None = None
         self._ensure_capacity(int(capacity))
+        self._aniso = None
+        self.diffuse = None          # optional .diffuse.DiffuseParticles drawn in shaded mode
 
     @property
     def gbuffer(self) -> GBuffer:
@@ -269,8 +273,8 @@ class Renderer:
         n = self._count(x, n)
         self._ensure_capacity(n)
         self._upload_static()
-        T = {k: 0.0 for k in ("upload", "environment", "depth", "thickness", "smooth", "normal",
-                              "shade", "overlay")}
+        T = {k: 0.0 for k in ("upload", "anisotropy", "environment", "depth", "thickness", "smooth",
+                              "normal", "shade", "diffuse", "overlay")}
         t_all = time.perf_counter()
         t0 = time.perf_counter()
         xf = self._positions(x, n)
@@ -284,12 +288,37 @@ class Renderer:
             raise ValueError("scalar: mode 'scalar' needs a per-particle scalar array")
         self._sync()
         T["upload"] += self._ms(t0)
+        ell = (False, xf, self._b.dummy_mat, self._b.dummy_mat)
+        if s.anisotropic and n > 0:
+            t0 = time.perf_counter()
+            ell = self._anisotropy(x, radius, n, xf, rf)
+            self._sync()
+            T["anisotropy"] += self._ms(t0)
         gazes = self._gazes(gaze)
         eyes = self.camera.eye_positions(s.stereo, s.ipd)
         for e in reversed(range(self.n_eyes)):       # left eye last: G-buffer = left / mono eye
-            self._render_eye(e, eyes[e], n, xf, rf, lf, sf, gazes[e] if gazes else None, T)
+            self._render_eye(e, eyes[e], n, xf, rf, lf, sf, gazes[e] if gazes else None, T, ell)
         T["total"] = self._ms(t_all)
         self.timings = T
+
+    def _anisotropy(self, x, radius, n, xf, rf):
+        """Yu & Turk ellipsoids of this frame (:mod:`.anisotropy`): (True, centres, M, S)."""
+        from .anisotropy import Anisotropy
+        s = self.settings
+        if self._aniso is None:
+            make = lambda: Anisotropy(n)  # noqa: E731
+            self._aniso = _pooled(("aniso",), make) if self.share_buffers else make()
+        xn = x.to_numpy()[:n] if _is_field(x) else np.asarray(x, np.float32).reshape(-1, 3)[:n]
+        rn = rf.to_numpy()[:n]
+        a = self._aniso
+        a.compute(xn, rn, s.aniso_support_ratio, s.aniso_max_ratio, s.aniso_min_neighbors, s.aniso_smoothing)
+        return (True, a.centre, a.M, a.S)
+
+    def ellipsoids(self) -> dict | None:
+        """centre, M, S, neighbors (numpy) of the last anisotropic frame, None if there was none."""
+        if self._aniso is None or not self._aniso.last.get("n"):
+            return None
+        return self._aniso.numpy(self._aniso.last["n"])
 
     def _gazes(self, gaze):
         if gaze is None:
@@ -309,7 +338,7 @@ class Renderer:
     def _ms(t0: float) -> float:
         return (time.perf_counter() - t0) * 1e3
 
-    def _render_eye(self, e, eye_pos, n, xf, rf, lf, sf, gaze, T) -> None:
+    def _render_eye(self, e, eye_pos, n, xf, rf, lf, sf, gaze, T, ell) -> None:
         s, cam, g, b = self.settings, self.camera, self.gbuffer, self._b
         b.cam.from_numpy(cam.uniforms(eye_pos))
         t0 = time.perf_counter()
@@ -319,13 +348,14 @@ class Renderer:
 
         t0 = time.perf_counter()
         K._kernel_clear(b.depth_bits, b.id_min, b.thick_fixed)
-        K._kernel_splat_depth(n, b.cam, xf, rf, b.env_depth, b.depth_bits)
-        K._kernel_resolve_id(n, b.cam, xf, rf, b.depth_bits, b.id_min)
+        aniso, xc, eM, eS = ell
+        K._kernel_splat_depth(n, aniso, b.cam, xc, rf, eM, eS, b.env_depth, b.depth_bits)
+        K._kernel_resolve_id(n, aniso, b.cam, xc, rf, eM, eS, b.depth_bits, b.id_min)
         self._sync()
         T["depth"] += self._ms(t0)
 
         t0 = time.perf_counter()
-        K._kernel_splat_thickness(n, b.cam, xf, rf, b.env_depth, b.thick_fixed)
+        K._kernel_splat_thickness(n, aniso, b.cam, xc, rf, eM, eS, b.env_depth, b.thick_fixed)
         K._kernel_resolve(b.depth_bits, b.id_min, b.thick_fixed,
                           g.depth_raw, g.particle_id, b.thick_raw)
         if s.thickness_blur_ratio > 0:

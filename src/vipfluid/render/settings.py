@@ -67,6 +67,18 @@ class RenderSettings(BaseModel):
     bilateral_range_ratio: float = Field(2.0, gt=0.0)    # bilateral sigma_z = ratio * r
     thickness_blur_ratio: float = Field(2.0, ge=0.0, le=20.0)  # 0: no thickness blur
 
+    # anisotropic splats (Yu & Turk 2013): ellipsoids from each particle's neighbour covariance
+    anisotropic: bool = False                            # False: spheres of radius r (the isotropic path)
+    aniso_support_ratio: float = Field(4.0, gt=0.0, le=16.0)   # neighbourhood h = ratio * r (own level)
+    aniso_max_ratio: float = Field(4.0, ge=1.0, le=16.0)       # k_r: largest / smallest axis (variance)
+    aniso_min_neighbors: int = Field(12, ge=0, le=1000)        # fewer neighbours: a sphere (spray)
+    aniso_smoothing: float = Field(0.5, ge=0.0, le=1.0)        # lambda: centre -> neighbour mean
+
+    # diffuse particles (spray, foam, bubbles; Ihmsen et al. 2012), drawn white in shaded mode
+    diffuse_radius_ratio: float = Field(0.35, gt=0.0, le=4.0)  # splat radius in fluid r
+    diffuse_opacity: float = Field(0.55, ge=0.0, le=4.0)       # per particle, at the splat centre
+    diffuse_absorption: float = Field(30.0, ge=0.0)            # 1/m: bubbles fade with depth below the surface
+
     # shading (shaded mode)
     ior: float = Field(1.33, ge=1.0, le=3.0)
     absorption: Vec3 = (6.0, 2.0, 1.0)                   # Beer-Lambert coefficients (1/m), RGB

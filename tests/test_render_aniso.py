@@ -1,0 +1,117 @@
+"""Anisotropic splats (Yu & Turk 2013): ellipsoids against a float64 ray cast, flat surfaces,
+isolated particles, determinism."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+
+@pytest.fixture(scope="module", autouse=True)
+def taichi_cpu():
+    import vipfluid.backend
+    vipfluid.backend.init("cpu")
+    yield
+
+
+def _slab(nx=16, ny=4, nz=16, r=0.02, jitter=0.1, seed=0):
+    g = np.mgrid[0:nx, 0:ny, 0:nz].reshape(3, -1).T * (2 * r) + r
+    rng = np.random.default_rng(seed)
+    return (g + rng.normal(0, jitter * r, g.shape)).astype(np.float32), r
+
+
+def _cam(w=160, h=120):
+    from vipfluid.render import Camera
+    return Camera(eye=(0.33, 0.9, 1.3), look_at=(0.33, 0.1, 0.33), fov_y_deg=45.0, width=w, height=h)
+
+
+def _ray_ellipsoids(cam, centre, M):
+    """float64 nearest eye depth per pixel of the ellipsoids {|M (p - c)| <= 1} (world space)."""
+    R, U, F = cam.basis()
+    f = cam.focal_px
+    jj, ii = np.mgrid[0:cam.height, 0:cam.width]
+    D = (R[None, None] * ((ii + 0.5 - cam.width / 2) / f)[..., None]
+         - U[None, None] * ((jj + 0.5 - cam.height / 2) / f)[..., None] + F[None, None])
+    depth = np.full((cam.height, cam.width), np.inf)
+    e = np.asarray(cam.eye, float)
+    for c, m in zip(centre.astype(float), M.astype(float)):
+        md = D @ m.T
+        mc = m @ (c - e)
+        a = np.sum(md * md, -1)
+        b = md @ mc
+        cc = mc @ mc - 1.0
+        disc = b * b - a * cc
+        hit = disc > 0
+        t = np.where(hit, (b - np.sqrt(np.maximum(disc, 0))) / a, np.inf)
+        depth = np.minimum(depth, t)
+    return depth
+
+
+def test_ellipsoid_depth_matches_float64_ray_cast():
+    from vipfluid.render import Environment, Renderer, RenderSettings
+    cam = _cam()
+    x, r = _slab(6, 3, 6, r=0.05)
+    ren = Renderer(cam, RenderSettings(anisotropic=True, filter="none", thickness_blur_ratio=0.0),
+                   Environment(floor_y=None), share_buffers=False)
+    ren.render(x, r)
+    g = ren.gbuffer.numpy()
+    ell = ren.ellipsoids()
+    assert ell is not None and ell["M"].shape == (len(x), 3, 3)
+    ref = _ray_ellipsoids(cam, ell["centre"], ell["M"])
+    both = np.isfinite(ref) & g["mask"]
+    # coverage: the bounding boxes of the splats miss no pixel of the exact ellipsoids
+    assert np.sum(np.isfinite(ref) != g["mask"]) <= 0.002 * ref.size
+    err = np.abs(g["depth_raw"][both] - ref[both])
+    assert np.median(err) < 1e-5 and err.max() < 1e-3
+
+
+def test_isolated_particle_stays_a_sphere():
+    from vipfluid.render import Environment, Renderer, RenderSettings
+    cam = _cam()
+    x = np.array([[0.3, 0.2, 0.3], [0.6, 0.25, 0.1]], np.float32)
+    out = []
+    for an in (False, True):
+        ren = Renderer(cam, RenderSettings(anisotropic=an), Environment(floor_y=0.0), share_buffers=False)
+        out.append((ren.render(x, 0.04), ren.gbuffer.numpy()["depth"]))
+    # same sphere through the ellipsoid path (M = I / r): equal up to f32 rounding
+    assert np.abs(out[0][0].astype(int) - out[1][0].astype(int)).max() <= 1
+    m = out[0][1] < 1e29
+    assert np.array_equal(m, out[1][1] < 1e29)
+    assert np.allclose(out[0][1][m], out[1][1][m], rtol=1e-5)
+
+
+def test_flat_surface_normals_flatter_than_spheres():
+    from vipfluid.render import Environment, Renderer, RenderSettings
+    cam = _cam(240, 160)
+    x, r = _slab(20, 4, 20, r=0.015, jitter=0.15)
+    top = x[:, 1].max()
+    R, U, F = cam.basis()
+    up = np.array([0, 1, 0.0])
+    up_eye = np.array([up @ R, up @ U, -(up @ F)])
+    res = {}
+    for an in (False, True):
+        ren = Renderer(cam, RenderSettings(anisotropic=an), Environment(floor_y=None), share_buffers=False)
+        ren.render(x, r)
+        g = ren.gbuffer.numpy()
+        # pixels whose surface point is on the top layer: world y from the depth
+        jj, ii = np.nonzero(g["mask"])
+        f = cam.focal_px
+        d = (R[None] * ((ii + 0.5 - cam.width / 2) / f)[:, None] - U[None] * ((jj + 0.5 - cam.height / 2) / f)[:, None]
+             + F[None])
+        y = cam.eye[1] + g["depth"][jj, ii] * d[:, 1]
+        sel = y > top - 0.5 * r
+        n = g["normal"][jj[sel], ii[sel]]
+        ang = np.degrees(np.arccos(np.clip(n @ up_eye, -1, 1)))
+        res[an] = np.mean(ang < 3.0)
+    assert res[True] > res[False] + 0.1, res
+
+
+def test_anisotropic_deterministic():
+    from vipfluid.render import Environment, Renderer, RenderSettings
+    cam = _cam()
+    x, r = _slab(10, 3, 10, r=0.03, jitter=0.2)
+    a = Renderer(cam, RenderSettings(anisotropic=True), Environment(), share_buffers=False)
+    i1 = a.render(x, r)
+    e1 = a.ellipsoids()
+    i2 = a.render(x, r)
+    assert np.array_equal(i1, i2)
+    assert np.array_equal(e1["M"], a.ellipsoids()["M"])
