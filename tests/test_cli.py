@@ -66,6 +66,8 @@ def test_lores_uses_coarsest_level(tmp_path):
     (["--arch", "tpu"], "--arch"),
     (["--set", "cfl=7"], "cfl"),
     (["--set", "no_such_knob=1"], "no_such_knob"),
+    (["--method", "hires", "--gaze", "fixed:1,2"], "--gaze"),          # checked whatever the method
+    (["--method", "lores", "--gaze", "trace:no-such-trace.csv"], "gaze trace"),
 ])
 def test_bad_input_one_line_no_traceback_nothing_written(tmp_path, args, needle):
     out = tmp_path / "bad"
@@ -218,3 +220,22 @@ def test_frames_csv_columns_come_from_framestats(tmp_path):
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     listed = re.search(r"\| `frames.csv` \|[^\n]*?`(frame, [^`]*)`", readme).group(1)
     assert listed.split(", ") == frame_columns()
+
+
+def test_gaze_trace_with_gaps_is_loaded_and_reported(tmp_path, caplog):
+    trace = tmp_path / "blink.csv"
+    trace.write_text("t,gx,gy\n0.0,0.5,0.5\n0.01,,\n0.02,nan,nan\n0.03,0.4,0.5\n")
+    out = tmp_path / "fov"
+    assert main(["run", "--method", "fovfluid", "--n-star", "200", "--frames", "2", "--gaze", f"trace:{trace}",
+                 "--out", str(out), "--quiet"]) == 0
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["gaze"]["used"] and man["gaze"]["samples"] == 4 and man["gaze"]["gap_samples"] == 2
+    assert "2 of 4 samples are gaps" in (out / "report.md").read_text()
+    assert "2 of 4 samples are gaps" in caplog.text
+    # a method that reads no gaze says so instead of ignoring the flag silently
+    caplog.clear()
+    out2 = tmp_path / "lo"
+    assert main(["run", "--method", "lores", "--n-star", "200", "--frames", "1", "--gaze", "fixed:0.5,0.5,0.5",
+                 "--out", str(out2), "--quiet"]) == 0
+    assert "no effect with --method lores" in caplog.text
+    assert json.loads((out2 / "manifest.json").read_text())["gaze"]["used"] is False

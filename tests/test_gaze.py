@@ -108,7 +108,10 @@ def test_trace_directions_are_head_relative(tmp_path):
     ("t,gx,gy\n0,0.5,0.5\n1,a,b\n", 3, "expected 3 numbers t,gx,gy, got '1,a,b'"),
     ("t,gx,gy\n0,0.5,0.5\n\n1,0.5\n", 4, "expected 3 numbers"),
     ("t,gx,gy\n0,0.5,0.5,0.1\n", 2, "expected 3 numbers"),
-    ("t,gx,gy\n0,nan,0.5\n", 2, "finite"),
+    ("t,gx,gy\n0,inf,0.5\n", 2, "finite"),
+    ("t,gx,gy\n0,0.5,0.5\n,0.5,0.5\n", 3, "expected 3 numbers"),          # a gap has a time
+    ("t,gx,gy\n0,0.5,0.5\n1,,blink\n", 3, "expected 3 numbers"),          # text is not a gap
+    ("t,gx,gy\n0,0.5,0.5\n1,,\n0.5,0.5,0.5\n", 4, "strictly increasing"),  # gaps count for time order
     ("t,dx,dy,dz\n0,0,0,0\n", 2, "non-zero direction"),
     ("time,x,y\n0,0.5,0.5\n", 1, "header"),
     ("t,gx,gy\n0,0.5,0.5\n1,0.5,0.5\n0.5,0.5,0.5\n", 4, "strictly increasing"),
@@ -122,6 +125,33 @@ def test_trace_bad_rows_refused_with_line_number(tmp_path, body, line, what):
     assert "\n" not in msg
     assert msg.startswith(f"gaze trace bad.csv line {line}:"), msg
     assert what in msg
+
+
+def test_trace_gaps_hold_the_last_valid_gaze(tmp_path):
+    # a real eye-tracker export: empty fields during a blink, NaN during a lost track
+    body = ("t,gx,gy\n0.0,0.2,0.4\n1.0,0.6,0.8\n2.0,,\n2.3083,,\n3.0,nan,NaN\n4.0,0.1,0.1\n"
+            "5.0,0.3,nan\n6.0,0.5,0.5\n")
+    tr = TraceGaze.from_file(_write(tmp_path, "blink.csv", body), CAM)
+    assert tr.gap_samples == 4
+    assert tr.describe() == {"source": "TraceGaze", "kind": "image", "samples": 8, "gap_samples": 4,
+                             "duration_s": 6.0}
+    for t in (1.0, 2.0, 2.5, 3.0):                         # the gap holds the last valid gaze
+        np.testing.assert_allclose(tr.sample(t).uv, [0.6, 0.8], atol=1e-12)
+    np.testing.assert_allclose(tr.sample(3.5).uv, [0.35, 0.45], atol=1e-12)   # then one ordinary interval
+    np.testing.assert_allclose(tr.sample(5.0).uv, [0.1, 0.1], atol=1e-12)     # a half-NaN sample is a gap
+    assert np.all(np.isfinite(tr.values))
+
+
+def test_trace_leading_gap_and_direction_gap(tmp_path):
+    tr = TraceGaze.from_file(_write(tmp_path, "lead.csv", "t,dx,dy,dz\n0,,,\n1,nan,nan,nan\n2,0,0,1\n"), CAM)
+    assert tr.gap_samples == 2
+    np.testing.assert_allclose(tr.sample(0.0).direction, CAM.basis()[2], atol=1e-12)   # the first valid one
+
+
+def test_trace_only_gaps_refused(tmp_path):
+    with pytest.raises(ConfigError, match="no valid gaze sample") as err:
+        TraceGaze.from_file(_write(tmp_path, "g.csv", "t,gx,gy\n0,,\n1,nan,nan\n"), CAM)
+    assert "\n" not in str(err.value)
 
 
 def test_trace_empty_or_missing(tmp_path):

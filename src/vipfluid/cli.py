@@ -58,8 +58,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--frames", type=_positive_int("--frames", 1), default=None)
     r.add_argument("--out", required=True, help="output directory (must be empty unless --force)")
     r.add_argument("--method", default="hires", help="lores | hires | fovfluid | vip | vip-tsp")
-    r.add_argument("--gaze", default="center",
-                   help="gaze source: center | fixed:x,y,z | path:FILE (TOML/JSON) | trace:FILE (CSV)")
+    r.add_argument("--gaze", default=None,
+                   help="gaze source: center (default) | fixed:x,y,z | path:FILE (TOML/JSON) | trace:FILE (CSV); "
+                        "read by fovfluid, vip and vip-tsp, checked whatever the method")
     r.add_argument("--seed", type=_positive_int("--seed", 0), default=0)
     r.add_argument("--arch", default="cpu", choices=ARCHES, metavar="{" + ",".join(ARCHES) + "}")
     r.add_argument("--save-every", type=_positive_int("--save-every", 1), default=10,
@@ -178,18 +179,15 @@ def _run(args) -> int:
     backend.init(args.arch, threads=args.threads)
     from .simulation import Simulation
 
-    if method.adaptive:
-        from .gaze import gaze_from_spec
-        from .render.scene_view import camera_for
-        gaze_from_spec(args.gaze, camera_for(scene))     # a broken gaze file fails here, before any output
+    gaze_info = _check_gaze(args.gaze, scene, method)
     sim = Simulation(scene, n_star=n_star, method=args.method, seed=args.seed, arch=args.arch, solver=overrides,
-                     gaze=args.gaze, view_size=(args.width, args.height), temporal=temporal)
+                     gaze=gaze_info["spec"], view_size=(args.width, args.height), temporal=temporal)
     sim.keep_saliency = args.render and "saliency" in args.view
     render = None
     if args.render:
         render = _FrameRenderer(scene, args, writer.out, sim.cfg.n_levels)
     manifest = {"command": "vipfluid " + " ".join(sys.argv[1:]) if sys.argv else "", "frames": frames,
-                "save_every": args.save_every, "export": args.export, "config": sim.describe(),
+                "save_every": args.save_every, "export": args.export, "config": sim.describe(), "gaze": gaze_info,
                 "render": render.describe() if render else None}
     writer.begin(manifest)
     stats = []
@@ -249,6 +247,23 @@ def _finish(writer, render, sim, stats, wall_s: float, status: str, error: dict 
         summary["summary_error"] = f"{type(err).__name__}: {err}"
     writer.end(summary, status, error=error)
     return summary
+
+
+def _check_gaze(spec, scene, method) -> dict:
+    """Parse --gaze whatever the method, so a malformed one is refused before any output (a
+    method that reads no gaze gets a warning, never a silent pass). The manifest's ``gaze``."""
+    from .gaze import gaze_from_spec
+    from .render.scene_view import camera_for
+    source = gaze_from_spec(spec or "center", camera_for(scene))
+    info = {"spec": spec or "center", "used": method.adaptive, **source.describe()}
+    if spec is not None and not method.adaptive:
+        logging.getLogger("vipfluid").warning(
+            "--gaze %s has no effect with --method %s (only fovfluid, vip and vip-tsp read the gaze)", spec, method.name)
+    if info.get("gap_samples"):
+        logging.getLogger("vipfluid").warning(
+            "--gaze %s: %d of %d samples are gaps (empty or NaN gaze: blinks, lost track); each holds the last "
+            "valid gaze (docs/decisions/gaze-gaps.md)", spec, info["gap_samples"], info["samples"])
+    return info
 
 
 class _FrameRenderer:

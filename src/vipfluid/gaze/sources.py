@@ -148,6 +148,10 @@ class GazeSource:
     def sample(self, t: float, camera=None) -> GazeSample:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    def describe(self) -> dict:
+        """What the source is, for a run's manifest (a trace adds its sample and gap counts)."""
+        return {"source": type(self).__name__}
+
 
 class CenterGaze(GazeSource):
     """Looks at the camera's look-at point (the default ``--gaze center``); follows the camera."""
@@ -312,15 +316,27 @@ class TraceGaze(GazeSource):
     Times must be strictly increasing. Before the first / after the last sample the first / last
     one holds. Directions are interpolated by normalised linear interpolation. Both kinds are
     relative to the head (camera), so a moving camera carries the recorded gaze with it.
+
+    Gaps: a sample whose time is a number but whose gaze fields are empty or NaN (a blink, a lost
+    track, as eye-tracker exports write them: ``2.3083,,`` or ``2.3083,nan,nan``) holds the last
+    valid gaze (the first valid one before any); ``gap_samples`` counts them
+    (docs/decisions/gaze-gaps.md). Refused, with the line number: text that is not a number, an
+    infinite value, a missing time, times that do not increase, a file with no valid sample.
     """
 
-    def __init__(self, t, values, kind: str, camera=None):
+    def __init__(self, t, values, kind: str, camera=None, gap_samples: int = 0):
         super().__init__(camera)
         self.t = np.asarray(t, np.float64)
         self.values = np.asarray(values, np.float64)
         if kind not in ("image", "direction"):
             raise ValueError(f"kind: expected 'image' or 'direction', got {kind!r}")
         self.kind = kind
+        self.gap_samples = int(gap_samples)     # samples with empty / NaN gaze, holding the last valid one
+
+    def describe(self) -> dict:
+        return {"source": type(self).__name__, "kind": self.kind, "samples": int(len(self.t)),
+                "gap_samples": self.gap_samples,
+                "duration_s": float(self.t[-1] - self.t[0]) if len(self.t) else 0.0}
 
     @classmethod
     def from_file(cls, path, camera=None) -> "TraceGaze":
@@ -351,23 +367,33 @@ class TraceGaze(GazeSource):
             if len(cells) != ncol:
                 raise ConfigError(f"{src} line {lineno}: expected {ncol} numbers {want}, got {line!r}")
             try:
-                row = [float(c) for c in cells]
+                t = float(cells[0])
+                gaze = [None if c == "" else float(c) for c in cells[1:]]
             except ValueError:
-                raise ConfigError(f"{src} line {lineno}: expected {ncol} numbers {want}, got {line!r}") from None
-            if not all(math.isfinite(x) for x in row):
+                raise ConfigError(f"{src} line {lineno}: expected {ncol} numbers {want}, got {line!r} (in a gap "
+                                  f"the gaze fields may be empty or NaN, the time may not)") from None
+            if not math.isfinite(t) or any(g is not None and math.isinf(g) for g in gaze):
                 raise ConfigError(f"{src} line {lineno}: expected finite numbers {want}, got {line!r}")
-            if kind == "direction" and math.hypot(*row[1:]) < 1e-12:
+            gap = any(g is None or math.isnan(g) for g in gaze)      # a blink or a lost track
+            if not gap and kind == "direction" and math.hypot(*gaze) < 1e-12:
                 raise ConfigError(f"{src} line {lineno}: expected a non-zero direction dx,dy,dz, got {line!r}")
-            if ts and not row[0] > ts[-1]:
-                raise ConfigError(f"{src} line {lineno}: time t = {row[0]:g} s is not after the previous {ts[-1]:g} s "
+            if ts and not t > ts[-1]:
+                raise ConfigError(f"{src} line {lineno}: time t = {t:g} s is not after the previous {ts[-1]:g} s "
                                   f"(times must be strictly increasing)")
-            ts.append(row[0])
-            vals.append(row[1:])
+            ts.append(t)
+            vals.append(None if gap else gaze)
         if kind is None:
             raise ConfigError(f"{src}: empty file, expected the header 't,gx,gy' or 't,dx,dy,dz'")
         if not ts:
             raise ConfigError(f"{src}: no samples after the header")
-        return cls(ts, vals, kind, camera)
+        valid = [v for v in vals if v is not None]
+        if not valid:
+            raise ConfigError(f"{src}: no valid gaze sample (all {len(ts)} samples have empty or NaN gaze fields)")
+        held, filled = valid[0], []          # a gap holds the last valid gaze (the first one before any)
+        for v in vals:
+            held = v if v is not None else held
+            filled.append(held)
+        return cls(ts, filled, kind, camera, gap_samples=len(vals) - len(valid))
 
     def value_at(self, t: float) -> np.ndarray:
         """Interpolated (gx, gy) or unit head-relative (dx, dy, dz) at time t (s)."""

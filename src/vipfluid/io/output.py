@@ -216,7 +216,12 @@ def report_markdown(man: dict) -> str:
              f"- status: **{man.get('status')}**, started {man.get('started')}, finished {man.get('finished')}",
              f"- n* = {c.get('n_star')}, seed {c.get('seed')}, arch {c.get('arch')}, "
              f"{m.get('cpu_model', m.get('processor', '?'))} ({m.get('cpu_count')} cores), "
-             f"taichi {m.get('versions', {}).get('taichi')}", ""]
+             f"taichi {m.get('versions', {}).get('taichi')}"]
+    if g := man.get("gaze"):
+        gap = (f", {g['gap_samples']} of {g['samples']} samples are gaps (empty or NaN gaze) that hold the last "
+               "valid gaze" if g.get("gap_samples") else "")
+        lines.append(f"- gaze: `{g.get('spec')}`" + ("" if g.get("used", True) else " (not read by this method)") + gap)
+    lines.append("")
     if err := man.get("error"):
         lines += [f"**Run {man.get('status')} at frame {err.get('frame')}: {err.get('type')}: {err.get('message')}** "
                   "(the traceback is in manifest.json; the files below are what was written before).", ""]
