@@ -9,7 +9,7 @@ import pytest
 from conftest import box_scene, n_star_for
 from vipfluid import Simulation
 
-VALIDATION = Path(__file__).resolve().parents[2] / "shared" / "validation" / "dam_break_koshizuka_oka_1996.csv"
+VALIDATION = Path(__file__).resolve().parent / "data" / "dam_break_koshizuka_oka_1996.csv"   # source: data/README.md
 
 
 def test_resting_column_reaches_rest_density():
@@ -35,7 +35,6 @@ def _koshizuka_oka():
     return np.array([[float(a) for a in r.split(",")] for r in rows])
 
 
-@pytest.mark.skipif(not VALIDATION.exists(), reason="shared/validation not present")
 def test_dam_break_front_matches_koshizuka_oka():
     """Column L wide, 2L high (a thin 3D slab); surge front Z = x/L vs T = t sqrt(2g/L).
 
@@ -99,7 +98,7 @@ def test_constraint_projection_conserves_momentum():
     x = 0.5 + (p.x.to_numpy()[:n] - 0.5) * 0.9 + rng.normal(0, 0.002, (n, 3))  # compressed: C > 0
     p.set(x, np.zeros((n, 3)), lv, sim.table)
     sv.set_level_range(0, 3)
-    sv._k_predict(n, 0.0, 0.0, 0.0, 0.0, 0)
+    sv._k_predict(n, 0.0, 0.0, 0.0, 0.0, 0, 1.0)
     sv.grid.sort(sv.xp, sv.alive, n)
     sv._k_gather(n); sv._k_scatter_back(n)
     assert sv.grid.build(sv.xp, p.h, n) <= 512  # complete, hence symmetric, neighbour lists
