@@ -789,3 +789,64 @@ def _kernel_overlay(x_off: ti.i32, gx: ti.f32, gy: ti.f32, fovea_px: ti.f32, cam
             changed = 1
         if changed == 1:
             img_out[py, px + x_off] = _pack(c)
+
+
+# ----------------------------------------------------------------------------------------------
+# diffuse particles (spray, foam, bubbles; Ihmsen et al. 2012): white splats over the shaded image
+DIFFUSE_SCALE = 1024.0        # fixed-point coverage units (integer atomics: deterministic)
+
+
+@ti.kernel
+def _kernel_clear_i32(buf_out: ti.template()):
+    for I in ti.grouped(buf_out):
+        buf_out[I] = 0
+
+
+@ti.kernel
+def _kernel_splat_diffuse(m: ti.i32, radius: ti.f32, opacity: ti.f32, absorb: ti.f32, cam: ti.template(),
+                          xd_in: ti.template(), env_depth_in: ti.template(), depth_in: ti.template(),
+                          cover_out: ti.template()):
+    """Each diffuse particle adds opacity * (1 - (d / R)^2)^3 coverage over its projected disc
+    (R = radius f / z, at least 1 px), depth-tested against the environment. Behind the liquid's
+    surface (a bubble) it is attenuated by exp(-absorb * (z - z_surface)); in front of it or at it
+    (spray, foam: within one radius) it counts fully."""
+    near = cam[5][2]
+    wh = cam[5]
+    w = ti.cast(wh[0], ti.i32)
+    h = ti.cast(wh[1], ti.i32)
+    fc = cam[4]
+    for k in range(m):
+        c = _to_eye(cam, xd_in[k])
+        if c.z > near:
+            R = ti.max(radius * fc[0] / c.z, 1.0)
+            sx = fc[1] + fc[0] * c.x / c.z
+            sy = fc[2] - fc[0] * c.y / c.z
+            x0 = ti.max(ti.cast(ti.floor(sx - R), ti.i32), 0)
+            x1 = ti.min(ti.cast(ti.floor(sx + R), ti.i32) + 1, w)
+            y0 = ti.max(ti.cast(ti.floor(sy - R), ti.i32), 0)
+            y1 = ti.min(ti.cast(ti.floor(sy + R), ti.i32) + 1, h)
+            inv = 1.0 / (R * R)
+            for py in range(y0, y1):
+                for px in range(x0, x1):
+                    dx = px + 0.5 - sx
+                    dy = py + 0.5 - sy
+                    q = (dx * dx + dy * dy) * inv
+                    if q < 1.0 and c.z < env_depth_in[py, px]:
+                        wgt = opacity * _taper(q)
+                        zs = depth_in[py, px]
+                        if zs < FAR_T and c.z > zs + radius:
+                            wgt *= ti.exp(-absorb * (c.z - zs))
+                        ti.atomic_add(cover_out[py, px], ti.cast(wgt * DIFFUSE_SCALE + 0.5, ti.i32))
+
+
+@ti.kernel
+def _kernel_composite_diffuse(x_off: ti.i32, gamma_inv: ti.f32, envp: ti.template(), cover_in: ti.template(),
+                              img_out: ti.template()):
+    """img = mix(img, white lit by the sky, 1 - exp(-coverage)), in linear RGB."""
+    for py, px in cover_in:
+        a = 1.0 - ti.exp(-ti.cast(cover_in[py, px], ti.f32) * (1.0 / DIFFUSE_SCALE))
+        if a > 0.0:
+            c = ti.pow(_unpack(img_out[py, px + x_off]), 1.0 / gamma_inv)
+            white = ti.math.vec3(0.92, 0.95, 0.97)
+            c = ti.math.mix(c, white, a)
+            img_out[py, px + x_off] = _pack(ti.pow(ti.math.clamp(c, 0.0, 1.0), gamma_inv))

@@ -157,7 +157,7 @@ class Renderer:
         self._p: _ParticleBuffers | None = None
         self._ensure_capacity(int(capacity))
         self._aniso = None
-        self.diffuse = None          # optional .diffuse.DiffuseParticles drawn in shaded mode
+        self._xd = None              # diffuse particle positions (own capacity: no recompile of the rest)
 
     @property
     def gbuffer(self) -> GBuffer:
@@ -246,7 +246,8 @@ class Renderer:
         return dst
 
     # ------------------------------------------------------------------------------------------
-    def render(self, x, radius, n: int | None = None, level=None, scalar=None, gaze=None) -> np.ndarray:
+    def render(self, x, radius, n: int | None = None, level=None, scalar=None, gaze=None,
+               diffuse=None) -> np.ndarray:
         """Render one frame; return uint8 (height, width * (2 if stereo), 3), left eye on the left.
 
         x: world positions (m), numpy (n, 3) or a ``ti.Vector.field(3, f32)`` whose first n are live.
@@ -257,8 +258,11 @@ class Renderer:
         gaze: None, (u, v) normalised image coordinates (0..1, origin top-left) used for both eyes,
         or ((uL, vL), (uR, vR)); draws the gaze marker and the fovea circle
         (``settings.fovea_radius_deg``).
+        diffuse: None or numpy (m, 3) positions of diffuse particles (spray, foam, bubbles;
+        :mod:`.diffuse`), drawn white in ``shaded`` mode with radius ``diffuse_radius_ratio`` * the
+        smallest liquid radius.
         """
-        self.render_fields(x, radius, n=n, level=level, scalar=scalar, gaze=gaze)
+        self.render_fields(x, radius, n=n, level=level, scalar=scalar, gaze=gaze, diffuse=diffuse)
         t0 = time.perf_counter()
         img = self.image.to_numpy().view(np.uint8).reshape(self.image.shape + (4,))[..., :3]
         img = np.ascontiguousarray(img)
@@ -266,11 +270,16 @@ class Renderer:
         self.timings["total"] += self.timings["readback"]
         return img
 
-    def render_fields(self, x, radius, n: int | None = None, level=None, scalar=None, gaze=None) -> None:
+    def render_fields(self, x, radius, n: int | None = None, level=None, scalar=None, gaze=None,
+                      diffuse=None) -> None:
         """As :meth:`render` but leave the result in ``self.image`` (packed i32) and the G-buffer,
         without copying the image to the host."""
         s = self.settings
         n = self._count(x, n)
+        md = 0
+        if diffuse is not None and s.mode == "shaded":
+            xd = np.ascontiguousarray(np.asarray(diffuse, np.float32).reshape(-1, 3))
+            md = xd.shape[0]
         self._ensure_capacity(n)
         self._upload_static()
         T = {k: 0.0 for k in ("upload", "anisotropy", "environment", "depth", "thickness", "smooth",
@@ -288,6 +297,17 @@ class Renderer:
             raise ValueError("scalar: mode 'scalar' needs a per-particle scalar array")
         self._sync()
         T["upload"] += self._ms(t0)
+        if md:
+            t0 = time.perf_counter()
+            cap = _round_capacity(md)
+            if self._xd is None or self._xd.shape[0] < cap:
+                make = lambda: ti.Vector.field(3, ti.f32, shape=cap)  # noqa: E731
+                self._xd = _pooled(("diffuse", cap), make) if self.share_buffers else make()
+            K._kernel_upload_vec3(md, xd, self._xd)
+            rad = radius.to_numpy()[:n] if _is_field(radius) else np.asarray(radius, np.float32)
+            self._diffuse_r = float(np.min(rad)) if n else 0.0
+            T["diffuse"] += self._ms(t0)
+        self._md = md
         ell = (False, xf, self._b.dummy_mat, self._b.dummy_mat)
         if s.anisotropic and n > 0:
             t0 = time.perf_counter()
@@ -389,6 +409,16 @@ class Renderer:
                         g.particle_id, self.image)
         self._sync()
         T["shade"] += self._ms(t0)
+
+        if self._md > 0:
+            t0 = time.perf_counter()
+            K._kernel_clear_i32(b.diffuse_fixed)
+            K._kernel_splat_diffuse(self._md, s.diffuse_radius_ratio * self._diffuse_r, s.diffuse_opacity,
+                                    s.diffuse_absorption, b.cam, self._xd, b.env_depth, g.depth,
+                                    b.diffuse_fixed)
+            K._kernel_composite_diffuse(e * cam.width, 1.0 / s.gamma, b.envp, b.diffuse_fixed, self.image)
+            self._sync()
+            T["diffuse"] += self._ms(t0)
 
         if gaze is not None:
             t0 = time.perf_counter()

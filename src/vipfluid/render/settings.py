@@ -76,7 +76,7 @@ class RenderSettings(BaseModel):
 
     # diffuse particles (spray, foam, bubbles; Ihmsen et al. 2012), drawn white in shaded mode
     diffuse_radius_ratio: float = Field(0.35, gt=0.0, le=4.0)  # splat radius in fluid r
-    diffuse_opacity: float = Field(0.55, ge=0.0, le=4.0)       # per particle, at the splat centre
+    diffuse_opacity: float = Field(0.8, ge=0.0, le=4.0)       # per particle, at the splat centre
     diffuse_absorption: float = Field(30.0, ge=0.0)            # 1/m: bubbles fade with depth below the surface
 
     # shading (shaded mode)
