@@ -21,6 +21,7 @@ demo: $(STAMP)
 	@echo "demo: videos $(DEMO_OUT)/video.mp4 (shaded) and $(DEMO_OUT)/video-level.mp4 (particle levels), report $(DEMO_OUT)/report.md"
 
 test: $(STAMP)
+	$(BIN)/ruff check src tests benchmarks scripts
 	$(BIN)/python -m pytest -q -ra
 
 bench: $(STAMP)

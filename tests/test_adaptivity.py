@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import taichi as ti
 
-from vipfluid.adaptivity import SINCE_MAX, Adaptivity, AdaptivityConfig
+from vipfluid.adaptivity import Adaptivity, AdaptivityConfig
 from vipfluid.solver.particles import LevelTable, Particles
 
 R_STAR = 0.01

@@ -78,7 +78,7 @@ def test_eval_resumes_and_refuses_another_configuration(quick):
     d = job_dir(out, cfg.scenes[0], cfg.n_stars[0], "lores")
     stamp = (d / "result.json").stat().st_mtime_ns
     (job_dir(out, cfg.scenes[0], cfg.n_stars[0], "fovfluid") / "result.json").unlink()   # an interrupted run
-    s = run_eval(cfg, out, progress=False)
+    run_eval(cfg, out, progress=False)
     assert (d / "result.json").stat().st_mtime_ns == stamp                             # finished: not recomputed
     assert (job_dir(out, cfg.scenes[0], cfg.n_stars[0], "fovfluid") / "result.json").exists()
     assert json.loads((out / "table2.json").read_text())["rows"][0]["method"] == json.loads(before)["rows"][0]["method"]

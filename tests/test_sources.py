@@ -6,7 +6,6 @@ import math
 import numpy as np
 import pytest
 
-from conftest import box_scene
 from vipfluid import Simulation
 
 
@@ -55,7 +54,7 @@ def test_capacity_is_never_exceeded_and_logged(caplog):
     sim = Simulation(sc, n_star=200, method="hires")
     with caplog.at_level(logging.WARNING, logger="vipfluid"):
         for _ in range(60):
-            s = sim.step()
+            sim.step()
     assert sim.particles.n <= sim.capacity
     assert sim.emitters[0].refused > 0
     assert any("capacity" in r.getMessage() for r in caplog.records)

@@ -58,11 +58,6 @@ def current() -> str | None:
     return _current
 
 
-def ensure(arch: str = "cpu") -> str:
-    """Initialise if needed (used by library entry points)."""
-    return _current if _current is not None else init(arch)
-
-
 def gpu_available() -> bool:
     """True when a CUDA or Vulkan device can be initialised (checked in a subprocess)."""
     import subprocess, sys

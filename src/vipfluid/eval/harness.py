@@ -16,7 +16,6 @@ result.json and is started again from scratch.
 from __future__ import annotations
 
 import json
-import math
 import os
 import shutil
 import subprocess
@@ -24,7 +23,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 
 from ..config import ConfigError
 from .config import EvalConfig

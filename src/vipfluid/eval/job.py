@@ -10,7 +10,6 @@ reference), checkpoint.npz, reference.png and saliency.npy/.png (the salient-reg
 from __future__ import annotations
 
 import json
-import math
 import sys
 import time
 from pathlib import Path

@@ -174,12 +174,12 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
     from .paper import comparison_markdown
     paper_md = comparison_markdown(t1, t2)
     _atomic(out / "paper.md", lambda tmp: Path(tmp).write_text(paper_md))
-    lines = [f"# vipfluid eval", "", f"Command: `{command}`" if command else "", "",
+    lines = ["# vipfluid eval", "", f"Command: `{command}`" if command else "", "",
              f"Machine: {machine}; {ran} run(s) computed in this invocation"
              + (f", {wall_s:.0f} s wall." if wall_s is not None else ".")
              + f" The finished runs took {run_s:.0f} s ({run_s / 3600:.2f} h) in all (sum of their run_s).", "",
-             f"- [Table 1 (quality)](table1.md) ([csv](table1.csv), [json](table1.json))",
-             f"- [Table 2 (performance)](table2.md) ([csv](table2.csv), [json](table2.json))",
+             "- [Table 1 (quality)](table1.md) ([csv](table1.csv), [json](table1.json))",
+             "- [Table 2 (performance)](table2.md) ([csv](table2.csv), [json](table2.json))",
              "- [Against the paper](paper.md): each row beside the paper's, with the methods' ordering",
              "- Compared frames: `compare/SCENE@N/reference.png` and `METHOD.png` (recompute the metrics with any tool)",
              "- Configuration and machine: [eval.json](eval.json); each run's full configuration and per-frame "

@@ -11,7 +11,6 @@ Per frame (``Simulation.step`` for ``vip-tsp``)::
 
 import math
 
-import numpy as np
 import taichi as ti
 
 from .config import TemporalConfig
