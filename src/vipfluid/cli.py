@@ -65,7 +65,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--arch", default="cpu", choices=ARCHES, metavar="{" + ",".join(ARCHES) + "}")
     r.add_argument("--save-every", type=_positive_int("--save-every", 1), default=10,
                    help="write a particle snapshot every K frames (and the last frame)")
-    r.add_argument("--export", choices=["vtk"], default=None, help="also write VTK (.vtu + .pvd) snapshots")
+    r.add_argument("--export", choices=["vtk", "mesh"], default=None,
+                   help="also write VTK (.vtu + .pvd) snapshots, or (mesh) a splashsurf surface mesh per snapshot "
+                        "(mesh/*.ply, *.vtu, surface.pvd; needs pysplashsurf)")
     r.add_argument("--set", type=_kv, action="append", default=[], metavar="KEY=VALUE",
                    help="override a solver setting, e.g. --set cfl=0.5 (repeatable)")
     r.add_argument("--clock", choices=["model", "wall"], default=None,
@@ -120,13 +122,22 @@ def _render_args(p, with_flag: bool = True, views=None) -> None:
     else:
         p.add_argument("--view", default="shaded", choices=views or VIEWS, help="visualisation mode")
     p.add_argument("--stereo", action="store_true", help="render both eyes side by side")
-    p.add_argument("--width", type=_positive_int("--width", 16, 8192), default=640, help="pixels per eye")
-    p.add_argument("--height", type=_positive_int("--height", 16, 8192), default=360)
+    p.add_argument("--width", type=_positive_int("--width", 16, 8192), default=None, help="pixels per eye (default 640)")
+    p.add_argument("--height", type=_positive_int("--height", 16, 8192), default=None, help="(default 360)")
+    from .view_presets import add_view_args
+    add_view_args(p)
     p.add_argument("--fps", type=_positive_int("--fps", 1, 1000), default=60, help="video frame rate")
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    if args.cmd in ("run", "render"):
+        from .view_presets import resolve_view
+        try:
+            resolve_view(args)
+        except ValueError as err:
+            print(f"vipfluid: error: {err}", file=sys.stderr)
+            return EXIT_USAGE
     logging.basicConfig(level=logging.WARNING, format="vipfluid: %(levelname)s: %(message)s")
     try:
         if args.cmd == "scenes":
@@ -163,7 +174,14 @@ def _run(args) -> int:
     method = get_method(args.method)
     if "saliency" in args.view and method.policy != "vip":
         raise ConfigError("--view: 'saliency' needs --method vip (the other methods compute no saliency)")
-    overrides = dict(args.set)
+    from .view_presets import split_render_overrides
+    try:
+        overrides, args.render_set = split_render_overrides(args.set)
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+    if args.export == "mesh":
+        from .io.mesh import require_pysplashsurf
+        require_pysplashsurf()
     scene.solver_config(**overrides)
     temporal = load_temporal(args.temporal)
     if args.clock:
@@ -198,6 +216,11 @@ def _run(args) -> int:
         from tqdm import tqdm
         bar = tqdm(total=frames, unit="frame", desc=f"{scene.name} {args.method}", file=sys.stderr)
     try:
+        mesh_writer = None
+        if args.export == "mesh":
+            from .io.mesh import MeshWriter
+            mesh_writer = MeshWriter(writer.out)
+            mesh_writer.write(0, 0.0, sim.state())
         writer.snapshot(0, 0.0, sim.state())
         for f in range(frames):
             s = sim.step()
@@ -205,9 +228,12 @@ def _run(args) -> int:
             row = s.row()
             if render:
                 row["render_ms"] = render.frame(s.frame, sim)
+                row.update(render.diffuse_row())
             writer.frame(row)
             if s.frame % args.save_every == 0 or f == frames - 1:
                 writer.snapshot(s.frame, s.sim_time, sim.state())
+                if mesh_writer:
+                    mesh_writer.write(s.frame, s.sim_time, sim.state())
             if bar:
                 bar.set_postfix(n=s.particles, ms=f"{s.wall_ms:.0f}", err=f"{s.density_error:.4f}", refresh=False)
                 bar.update(1)
@@ -273,27 +299,46 @@ class _FrameRenderer:
     def __init__(self, scene, args, out, n_levels: int):
         from .render.io import VideoWriter
         from .render.scene_view import renderer_for
+        from .render.diffuse import DiffuseParticles
         self.args = args
         self.out = out
         self.views = []
+        rset = getattr(args, "render_set", {"settings": {}, "diffuse": False})
+        self.diffuse = None
+        if rset["diffuse"] and "shaded" in args.view:     # spray, foam, bubbles (visual only)
+            self.diffuse = DiffuseParticles(seed=args.seed, domain=(scene.domain.min, scene.domain.max))
         for k, view in enumerate(args.view):
             mode = "scalar" if view == "saliency" else view
             extra = {"scalar_range": (0.0, 1.0)} if view == "saliency" else {}
-            r = renderer_for(scene, mode, args.stereo, args.width, args.height, n_levels, **extra)
+            r = renderer_for(scene, mode, args.stereo, args.width, args.height, n_levels,
+                             **{**rset["settings"], **extra})
             suffix = "" if k == 0 else f"-{view}"
             self.views.append((view, r, out / f"frames{suffix}", VideoWriter(out / f"video{suffix}.mp4", fps=args.fps)))
         self.ms: list[float] = []
+
+    def diffuse_row(self) -> dict:
+        """frames.csv's diffuse columns: the count after this frame and the ms to advect and emit."""
+        if self.diffuse is None:
+            return {}
+        return {"diffuse": self.diffuse.last["count"], "diffuse_ms": self.diffuse.last["ms"]}
 
     def describe(self) -> dict:
         r0 = self.views[0][1]
         return {"view": self.args.view[0], "views": list(self.args.view), "stereo": self.args.stereo,
                 "width": self.args.width, "height": self.args.height, "fps": self.args.fps,
-                "settings": r0.settings.model_dump(mode="json"), "camera": r0.camera.model_dump(mode="json")}
+                "settings": r0.settings.model_dump(mode="json"), "camera": r0.camera.model_dump(mode="json"),
+                "diffuse": self.diffuse.cfg.model_dump(mode="json") if self.diffuse else None}
 
     def frame(self, frame: int, sim) -> float:
         """Render the frame in every view; returns the ms of the first."""
         from .render.io import write_png
         state = sim.state()
+        xd = None
+        if self.diffuse is not None:
+            import numpy as np
+            self.diffuse.g = np.asarray(sim.cfg.gravity, np.float64)
+            self.diffuse.step(state["x"], state["v"], state["r"], dt=sim.cfg.frame_dt)
+            xd = self.diffuse.x
         first = None
         for view, r, folder, video in self.views:
             gaze = None
@@ -304,7 +349,7 @@ class _FrameRenderer:
                 s = sim.last_saliency      # the saliency of the frame's start (what drove its levels)
                 img = r.render(s["x"], s["r"], scalar=s["s"], gaze=gaze)
             else:
-                img = r.render(state["x"], state["r"], level=state["level"], gaze=gaze)
+                img = r.render(state["x"], state["r"], level=state["level"], gaze=gaze, diffuse=xd)
             ms = (time.perf_counter() - t) * 1e3
             first = ms if first is None else first
             write_png(folder / f"frame_{frame:05d}.png", img)
@@ -354,7 +399,8 @@ def _render_run(args) -> int:
     from .io import write_json_atomic
     from .render.io import VideoWriter, write_png
     from .render.scene_view import renderer_for
-    r = renderer_for(scene, args.view, args.stereo, args.width, args.height, n_levels)
+    from .view_presets import CLI_RENDER_DEFAULTS
+    r = renderer_for(scene, args.view, args.stereo, args.width, args.height, n_levels, **CLI_RENDER_DEFAULTS)
     out.mkdir(parents=True, exist_ok=True)
     ms = []
     frames_written = []

@@ -21,8 +21,10 @@ class EvalConfig(_Strict):
     """HiRes frame converted into each method's particles (Table 1, SSIM-static); default frames // 2."""
     compare_after: Annotated[int, Field(ge=1, le=1000)] = 5
     """Frames each method runs on from the checkpoint before its frame is compared (§5.2.1: 5)."""
-    width: Annotated[int, Field(ge=16, le=4096)] = 480
-    height: Annotated[int, Field(ge=16, le=4096)] = 270
+    width: Annotated[int, Field(ge=16, le=4096)] = 960
+    height: Annotated[int, Field(ge=16, le=4096)] = 540
+    """Compared frames (px): the paper preset renders at 960x540 (issue 15: 480x270 was far below a
+    headset's 1440x1600 per eye); every table states it."""
     figure_every: Annotated[int, Field(ge=1)] = 50
     """Frame interval of the Figure 7-like image grids (the paper: 50)."""
     fovea_deg: Annotated[float, Field(gt=0, lt=90)] = 7.5

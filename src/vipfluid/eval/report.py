@@ -165,14 +165,15 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
           f"compared {cfg.compare_after} frames later; PSNR fovea = {cfg.fovea_deg}° radius around the gaze, salient = "
           f"top quarter of the fluid pixels ranked by the HiRes saliency F (Eq. 1, before the clamp to s <= 1; "
           f"eval-masks.md){ranked_by_s}; SSIM-cumul over frames 1-{cfg.frames}. Machine: {machine}.")
-    h2 = (f"Performance (§5.2.2) over {cfg.frames} frames (frame 1, JIT compilation, excluded). Wall: median time "
+    h2 = (f"Performance (§5.2.2) over {cfg.frames} frames (frame 1, JIT compilation, excluded), view "
+          f"{cfg.width}x{cfg.height} px. Wall: median time "
           f"per frame measured on {machine} (fps δ and τ from every frame). Model: the deterministic model clock, {clock['clock_c0_ms']:.2f} ms + {clock['clock_c1_us']:.4f} us "
           f"per solved particle + {clock['clock_c2_us']:.4f} us per particle (docs/decisions/temporal-clock.md). "
           f"tau: Eq. 11 with a = {clock['ptpe_a']}, b = {clock['ptpe_b']} on the run's fps mean and std.")
     p1 = write_table1(t1, out, h1)
     p2 = write_table2(t2, out, h2)
     from .paper import comparison_markdown
-    paper_md = comparison_markdown(t1, t2)
+    paper_md = comparison_markdown(t1, t2, resolution=f"{cfg.width}x{cfg.height}")
     _atomic(out / "paper.md", lambda tmp: Path(tmp).write_text(paper_md))
     lines = ["# vipfluid eval", "", f"Command: `{command}`" if command else "", "",
              f"Machine: {machine}; {ran} run(s) computed in this invocation"

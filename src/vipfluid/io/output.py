@@ -31,7 +31,9 @@ from ..config import ConfigError
 
 # frames.csv: one column per FrameStats field (the one definition, vipfluid/simulation.py), in its
 # order, then the columns `vipfluid run` adds beside the simulation's own
-EXTRA_FRAME_COLUMNS = ("render_ms",)     # ms to render the frame's first view (--render), else empty
+EXTRA_FRAME_COLUMNS = ("render_ms",      # ms to render the frame's first view (--render), else empty
+                       "diffuse",        # diffuse particles (spray, foam, bubbles) after the frame (--render, shaded)
+                       "diffuse_ms")     # ms to advect and emit them
 
 
 def frame_columns() -> list[str]:
