@@ -98,7 +98,7 @@ def test_flat_surface_normals_flatter_than_spheres():
         d = (R[None] * ((ii + 0.5 - cam.width / 2) / f)[:, None] - U[None] * ((jj + 0.5 - cam.height / 2) / f)[:, None]
              + F[None])
         y = cam.eye[1] + g["depth"][jj, ii] * d[:, 1]
-        sel = y > top - 0.5 * r
+        sel = y > top - 2.0 * r       # the top face (smoothed centres sit up to ~1 r lower)
         n = g["normal"][jj[sel], ii[sel]]
         ang = np.degrees(np.arccos(np.clip(n @ up_eye, -1, 1)))
         res[an] = np.mean(ang < 3.0)
@@ -115,3 +115,35 @@ def test_anisotropic_deterministic():
     i2 = a.render(x, r)
     assert np.array_equal(i1, i2)
     assert np.array_equal(e1["M"], a.ellipsoids()["M"])
+
+
+# ------------------------------------------------------------------------------------------------
+# golden images of the new path (the isotropic goldens in tests/golden/render/<mode>.png stay as
+# they were: RenderSettings' default is still the isotropic path)
+@pytest.mark.parametrize("mode", ["shaded", "normal"])
+def test_golden_image_anisotropic(mode):
+    import os
+    import sys
+    from pathlib import Path
+
+    import imageio.v3 as iio
+
+    from vipfluid.render import Renderer, RenderSettings
+    from vipfluid.render.io import write_png
+    sys.path.insert(0, str(Path(__file__).parent))
+    from test_render import _blob, _blob_scene
+    cam, env = _blob_scene(160, 90)
+    x, rad, lev = _blob()
+    spray = np.array([[0.05, 0.34, 0.05], [0.08, 0.36, 0.02], [0.1, 0.33, 0.08]], np.float32)
+    ren = Renderer(cam, RenderSettings(mode=mode, anisotropic=True), env, share_buffers=False)
+    img = ren.render(x, rad, level=lev, diffuse=spray)
+    path = Path(__file__).parent / "golden" / "render" / f"aniso-{mode}.png"
+    if os.environ.get("VIPFLUID_UPDATE_GOLDEN") == "1":
+        write_png(path, img)
+        pytest.skip(f"golden image {path.name} rewritten")
+    if not path.exists():
+        pytest.fail(f"{path} missing: run with VIPFLUID_UPDATE_GOLDEN=1 to create it")
+    ref = iio.imread(path)
+    d = np.abs(ref.astype(np.int16) - img.astype(np.int16))
+    assert d.mean() < 1.0, f"mean abs difference {d.mean():.2f}"
+    assert np.mean(d.max(axis=2) > 24) < 0.01

@@ -54,8 +54,8 @@ class Anisotropy:
             self.cell_capacity = cells
             self.start = ti.field(ti.i32, shape=cells + 1)
 
-    def compute(self, x: np.ndarray, r: np.ndarray, support_ratio: float = 4.0, max_ratio: float = 4.0,
-                min_neighbors: int = 12, smoothing: float = 0.5) -> None:
+    def compute(self, x: np.ndarray, r: np.ndarray, support_ratio: float = 6.0, max_ratio: float = 4.0,
+                min_neighbors: int = 12, smoothing: float = 0.9) -> None:
         """Ellipsoids of the n particles ``x`` (n, 3), radii ``r`` (n,) (numpy)."""
         x = np.ascontiguousarray(np.asarray(x, np.float32).reshape(-1, 3))
         r = np.ascontiguousarray(np.asarray(r, np.float32).reshape(-1))

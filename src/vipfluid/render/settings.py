@@ -69,10 +69,10 @@ class RenderSettings(BaseModel):
 
     # anisotropic splats (Yu & Turk 2013): ellipsoids from each particle's neighbour covariance
     anisotropic: bool = False                            # False: spheres of radius r (the isotropic path)
-    aniso_support_ratio: float = Field(4.0, gt=0.0, le=16.0)   # neighbourhood h = ratio * r (own level)
+    aniso_support_ratio: float = Field(6.0, gt=0.0, le=16.0)   # neighbourhood h = ratio * r (own level)
     aniso_max_ratio: float = Field(4.0, ge=1.0, le=16.0)       # k_r: largest / smallest axis (variance)
     aniso_min_neighbors: int = Field(12, ge=0, le=1000)        # fewer neighbours: a sphere (spray)
-    aniso_smoothing: float = Field(0.5, ge=0.0, le=1.0)        # lambda: centre -> neighbour mean
+    aniso_smoothing: float = Field(0.9, ge=0.0, le=1.0)        # lambda: centre -> neighbour mean
 
     # diffuse particles (spray, foam, bubbles; Ihmsen et al. 2012), drawn white in shaded mode
     diffuse_radius_ratio: float = Field(0.35, gt=0.0, le=4.0)  # splat radius in fluid r
