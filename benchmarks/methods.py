@@ -28,7 +28,7 @@ HERE = Path(__file__).resolve().parent
 
 def measure(scene: str, n_star: int, method: str, frames: int, temporal: str | None, arch: str) -> dict:
     from vipfluid import Simulation, backend
-    from vipfluid.cli import frame_rate_stats, load_temporal
+    from vipfluid.temporal import frame_rate_stats, load_temporal
     backend.init(arch)
     sim = Simulation(scene, n_star=n_star, method=method, arch=arch, temporal=load_temporal(temporal))
     stats = [sim.step() for _ in range(frames)]

@@ -20,11 +20,11 @@ import numpy as np
 def backfill(out: Path, scene: str, n_star: int, force: bool) -> dict | None:
     from vipfluid import backend
     from vipfluid.eval.config import EvalConfig
-    from vipfluid.eval.harness import job_dir
-    from vipfluid.eval.job import _read_png, reference_saliency
+    from vipfluid.eval.job import reference_saliency
+    from vipfluid.eval.layout import job_dir
     from vipfluid.gaze import gaze_from_spec
     from vipfluid.io.output import write_json_atomic
-    from vipfluid.metrics import psnr
+    from vipfluid.metrics import psnr, read_png
     from vipfluid.render.scene_view import camera_for, renderer_for
     from vipfluid.simulation import Simulation
 
@@ -43,7 +43,7 @@ def backfill(out: Path, scene: str, n_star: int, force: bool) -> dict | None:
     shaded = renderer_for(sim.scene, "shaded", False, W, H, sim.cfg.n_levels)
     st = sim.state()
     img = shaded.render(st["x"], st["r"], level=st.get("level"))
-    ref = _read_png(d / "reference.png")
+    ref = read_png(d / "reference.png")
     cam = camera_for(sim.scene, W, H)
     maps = reference_saliency(sim, W, H, gaze_from_spec(cfg.gaze, cam).sample(sim.time, cam))
     np.save(d / "saliency_rank.npy", maps["F"])

@@ -8,7 +8,8 @@ import pytest
 from vipfluid.cli import main
 from vipfluid.config import ConfigError
 from vipfluid.eval import eval_config
-from vipfluid.eval.harness import job_dir, run_eval
+from vipfluid.eval.harness import run_eval
+from vipfluid.eval.layout import job_dir
 
 
 def test_config_errors_are_one_line(tmp_path, capsys):

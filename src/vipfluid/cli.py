@@ -13,6 +13,7 @@ import time
 
 from .backend import ARCHES, BackendError
 from .config import ConfigError
+from .timing import ms_since
 
 EXIT_USAGE = 2
 
@@ -183,6 +184,7 @@ def _run(args) -> int:
         from .io.mesh import require_pysplashsurf
         require_pysplashsurf()
     scene.solver_config(**overrides)
+    from .temporal import load_temporal
     temporal = load_temporal(args.temporal)
     if args.clock:
         temporal["clock"] = args.clock
@@ -350,7 +352,7 @@ class _FrameRenderer:
                 img = r.render(s["x"], s["r"], scalar=s["s"], gaze=gaze)
             else:
                 img = r.render(state["x"], state["r"], level=state["level"], gaze=gaze, diffuse=xd)
-            ms = (time.perf_counter() - t) * 1e3
+            ms = ms_since(t)
             first = ms if first is None else first
             write_png(folder / f"frame_{frame:05d}.png", img)
             video.append(img)
@@ -417,7 +419,7 @@ def _render_run(args) -> int:
                 raise ConfigError(f"{p}: unreadable snapshot ({err})") from None
             t = time.perf_counter()
             img = r.render(x, rad, level=lv)
-            ms.append((time.perf_counter() - t) * 1e3)
+            ms.append(ms_since(t))
             write_png(out / p.with_suffix(".png").name, img)
             video.append(img)
             frames_written.append(p.name)
@@ -428,39 +430,10 @@ def _render_run(args) -> int:
     return 0
 
 
-def load_temporal(path) -> dict:
-    """Temporal settings from a TOML file: its [temporal] table, or its top-level keys."""
-    if path is None:
-        return {}
-    import tomllib
-    from pathlib import Path
-    try:
-        data = tomllib.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"--temporal: no such file {path}") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
-        raise ConfigError(f"--temporal: {path} is not valid TOML ({err})") from None
-    data = data.get("temporal", data)
-    if not isinstance(data, dict):
-        raise ConfigError(f"--temporal: {path}: expected a [temporal] table")
-    return dict(data)
-
-
-def frame_rate_stats(ms, a: float, b: float) -> dict:
-    """fps mean and standard deviation of per-frame times (ms) and Eq. 11's tau over the run."""
-    import numpy as np
-    from .temporal import tau
-    ms = np.asarray(ms, float)
-    ms = ms[np.isfinite(ms) & (ms > 0)]
-    if len(ms) == 0:
-        return {"fps_mean": None, "fps_std": None, "tau": None}
-    fps = 1000.0 / ms
-    mu, delta = float(fps.mean()), float(fps.std())
-    return {"fps_mean": mu, "fps_std": delta, "tau": tau(mu, delta, a, b)}
-
-
 def summarize(sim, stats, wall_s: float) -> dict:
     import numpy as np
+
+    from .temporal import frame_rate_stats
     if not stats:
         return {"frames": 0}
     ms = np.array([s.wall_ms for s in stats[1:]] or [stats[0].wall_ms])  # frame 1 includes JIT compilation

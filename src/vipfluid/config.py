@@ -18,11 +18,16 @@ class ConfigError(ValueError):
     """A configuration value is missing, malformed or out of range (one-line message)."""
 
 
-class _Strict(BaseModel):
+class StrictModel(BaseModel):
+    """Base of every settings model: unknown keys are refused, instances are frozen."""
+
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-class SolverConfig(_Strict):
+_Strict = StrictModel   # the old private name, still imported by saliency/config.py until it moves to StrictModel
+
+
+class SolverConfig(StrictModel):
     """PBF solver settings (Macklin & Müller 2013 [18]); defaults tuned in docs/decisions/."""
 
     gravity: Vec3 = (0.0, -9.81, 0.0)

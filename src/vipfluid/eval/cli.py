@@ -34,7 +34,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from ..cli import load_temporal
+    from ..temporal import load_temporal
     from ..config import ConfigError
     from .config import eval_config
     from .harness import EvalError, run_eval

@@ -5,13 +5,13 @@ from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
-from ..config import ConfigError, _Strict, validate
+from ..config import ConfigError, StrictModel, validate
 from ..methods import METHODS
 
 MethodName = Literal["lores", "fovfluid", "vip", "vip-tsp", "hires"]
 
 
-class EvalConfig(_Strict):
+class EvalConfig(StrictModel):
     scenes: list[str] = ["single-dam", "jet-impact", "faucet"]
     n_stars: list[Annotated[int, Field(ge=8, le=50_000_000)]] = [16000, 32000]
     methods: list[MethodName] = ["lores", "fovfluid", "vip", "vip-tsp", "hires"]

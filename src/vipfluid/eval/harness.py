@@ -23,17 +23,13 @@ import sys
 import time
 from pathlib import Path
 
-
 from ..config import ConfigError
 from .config import EvalConfig
+from .layout import job_dir
 
 
 class EvalError(RuntimeError):
     """A job failed (the message names it and its log)."""
-
-
-def job_dir(out: Path, scene: str, n_star: int, method: str) -> Path:
-    return out / "runs" / f"{scene}@{n_star}" / method
 
 
 def jobs(cfg: EvalConfig) -> list[tuple[str, int, str]]:

@@ -80,7 +80,7 @@ def run(spec: dict) -> dict:
     from .. import backend
     from ..gaze import gaze_from_spec
     from ..io.output import write_json_atomic
-    from ..metrics import fovea_radius_px, ssim
+    from ..metrics import fovea_radius_px, read_png, ssim
     from ..render.io import write_png
     from ..render.scene_view import camera_for, renderer_for
     from ..simulation import Simulation
@@ -142,7 +142,7 @@ def run(spec: dict) -> dict:
     if is_ref:
         ref_frames.flush()
     # ---- Table 1: from the HiRes checkpoint, compare_after frames on
-    ref_img = _read_png(ref_dir / "reference.png")
+    ref_img = read_png(ref_dir / "reference.png")
     ref_meta = json.loads((ref_dir / "reference.json").read_text())
     gaze_px = (ref_meta["gaze_uv"][0] * W, ref_meta["gaze_uv"][1] * H)
     fovea_px = fovea_radius_px(cam.fov_y_deg, H, cfg.fovea_deg)
@@ -171,11 +171,6 @@ def _saliency_png(sal: np.ndarray) -> np.ndarray:
     rgb = matplotlib.colormaps["inferno"](np.nan_to_num(sal, nan=0.0))[..., :3]
     rgb[~np.isfinite(sal)] = 0.0
     return (rgb * 255).astype(np.uint8)
-
-
-def _read_png(path) -> np.ndarray:
-    import imageio.v3 as iio
-    return np.asarray(iio.imread(path))[..., :3]
 
 
 def main(argv=None) -> int:

@@ -14,7 +14,7 @@ from .config import EvalConfig
 
 
 def _rate(ms, a: float, b: float) -> dict:
-    from ..cli import frame_rate_stats
+    from ..temporal import frame_rate_stats
     return frame_rate_stats(ms, a, b)
 
 
@@ -41,10 +41,11 @@ def table1_quality(cfg: EvalConfig, out: Path, scene: str, n: int, res: dict) ->
     follows the current masks; the masks are written to compare/SCENE@N/mask-*.png (white = in)."""
     from ..metrics import fovea_radius_px
     from ..render.io import write_png
-    from .harness import job_dir
-    from .job import _read_png, quality, quality_masks, salient_rank
+    from .layout import job_dir
+    from ..metrics import read_png
+    from .job import quality, quality_masks, salient_rank
     ref_dir = job_dir(out, scene, n, "hires")
-    ref = _read_png(ref_dir / "reference.png")
+    ref = read_png(ref_dir / "reference.png")
     meta = json.loads((ref_dir / "reference.json").read_text())
     H, W = ref.shape[:2]
     gaze_px = (meta["gaze_uv"][0] * W, meta["gaze_uv"][1] * H)
@@ -56,15 +57,15 @@ def table1_quality(cfg: EvalConfig, out: Path, scene: str, n: int, res: dict) ->
     for k, m in quality_masks((H, W), rank, gaze_px, fovea_px).items():
         if m is not None:
             write_png(cdir / f"mask-{k}.png", np.repeat((m * 255).astype(np.uint8)[..., None], 3, axis=-1))
-    q = {m: quality(ref, _read_png(job_dir(out, scene, n, m) / "compare.png"), rank, gaze_px, fovea_px) for m in res}
+    q = {m: quality(ref, read_png(job_dir(out, scene, n, m) / "compare.png"), rank, gaze_px, fovea_px) for m in res}
     for v in q.values():
         v["salient_rank"] = rank_name
     return q
 
 
 def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | None = None, ran: int = 0) -> dict:
-    from ..io.output import _atomic, machine_info
-    from .harness import job_dir
+    from ..io.output import machine_info, write_atomic
+    from .layout import job_dir
     info = json.loads((out / "eval.json").read_text()).get("machine") or machine_info()
     t1, t2 = [], []
     run_s = 0.0                                 # machine time of every finished run, whichever invocation ran it
@@ -174,7 +175,7 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
     p2 = write_table2(t2, out, h2)
     from .paper import comparison_markdown
     paper_md = comparison_markdown(t1, t2, resolution=f"{cfg.width}x{cfg.height}")
-    _atomic(out / "paper.md", lambda tmp: Path(tmp).write_text(paper_md))
+    write_atomic(out / "paper.md", lambda tmp: Path(tmp).write_text(paper_md))
     lines = ["# vipfluid eval", "", f"Command: `{command}`" if command else "", "",
              f"Machine: {machine}; {ran} run(s) computed in this invocation"
              + (f", {wall_s:.0f} s wall." if wall_s is not None else ".")
@@ -192,5 +193,5 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
     for tag, paths in fig_links:
         lines += [f"## {tag}", ""] + [f"![{p.stem}](figures/{p.name})" for p in paths] + [""]
     report = "\n".join(lines)
-    _atomic(out / "report.md", lambda tmp: Path(tmp).write_text(report))
+    write_atomic(out / "report.md", lambda tmp: Path(tmp).write_text(report))
     return {"table1": t1, "table2": t2, "report": str(out / "report.md"), "missing": missing}

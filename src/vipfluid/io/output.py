@@ -47,7 +47,9 @@ def frame_columns() -> list[str]:
 RUN_STATUSES = ("running", "complete", "failed", "interrupted")
 
 
-def _atomic(path: Path, write) -> None:
+def write_atomic(path: Path, write) -> None:
+    """Write a file under a temporary name beside ``path`` and rename it into place, so a reader
+    never sees half of it; ``write(tmp)`` writes the temporary file."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix="." + path.name + ".", suffix=".tmp", dir=path.parent)
     os.close(fd)
@@ -60,12 +62,15 @@ def _atomic(path: Path, write) -> None:
         raise
 
 
+_atomic = write_atomic   # the old private name (io/mesh.py)
+
+
 def write_json_atomic(path: Path, data) -> None:
     def w(tmp):
         with open(tmp, "w") as f:
             json.dump(data, f, indent=2, default=_jsonable)
             f.write("\n")
-    _atomic(Path(path), w)
+    write_atomic(Path(path), w)
 
 
 def _jsonable(o):
@@ -170,7 +175,7 @@ class RunWriter:
         def w(tmp):
             with open(tmp, "wb") as f:
                 np.savez_compressed(f, time=np.float64(sim_time), **keep)
-        _atomic(path, w)
+        write_atomic(path, w)
         if self.export_vtk:
             self._vtk(frame, sim_time, keep)
 
@@ -182,7 +187,7 @@ class RunWriter:
                            point_data={"velocity": s["v"].astype(np.float32), "mass": s["m"].astype(np.float32),
                                        "radius": s["r"].astype(np.float32), "level": s["level"].astype(np.int32)})
         name = f"frame_{frame:05d}.vtu"
-        _atomic(self.out / "vtk" / name, lambda tmp: meshio.write(tmp, mesh, file_format="vtu"))
+        write_atomic(self.out / "vtk" / name, lambda tmp: meshio.write(tmp, mesh, file_format="vtu"))
         self._vtk_frames.append((sim_time, name))
         body = "".join(f'    <DataSet timestep="{t:.6f}" part="0" file="{f}"/>\n' for t, f in self._vtk_frames)
         xml = ('<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">\n  <Collection>\n'
@@ -190,7 +195,7 @@ class RunWriter:
 
         def w(tmp):
             Path(tmp).write_text(xml)
-        _atomic(self.out / "vtk" / "particles.pvd", w)
+        write_atomic(self.out / "vtk" / "particles.pvd", w)
 
     def end(self, summary: dict, status: str = "complete", error: dict | None = None) -> None:
         """Final status: ``complete``, ``failed`` (``error`` names the exception, its message, the
@@ -206,7 +211,7 @@ class RunWriter:
             self.manifest["error"] = error
         write_json_atomic(self.out / "manifest.json", self.manifest)
         text = report_markdown(self.manifest)
-        _atomic(self.out / "report.md", lambda tmp: Path(tmp).write_text(text))
+        write_atomic(self.out / "report.md", lambda tmp: Path(tmp).write_text(text))
 
 
 def report_markdown(man: dict) -> str:

@@ -2,11 +2,12 @@
 
 Pure numpy / scikit-image / matplotlib: importing this package never starts Taichi.
 """
-from .image import FOVEA_RADIUS_DEG, PSNR_CAP, PSNRResult, fovea_radius_px, foveal_mask, psnr, salient_mask, ssim
+from .image import (FOVEA_RADIUS_DEG, PSNR_CAP, PSNRResult, fovea_radius_px, foveal_mask, psnr, read_png, salient_mask,
+                    ssim)
 from .plots import image_grid, plot_series, ptpe_heatmap
 from .tables import (DISPLAY_NAMES, METHOD_ORDER, TABLE1_FIELDS, TABLE2_FIELDS, display_name, format_count,
                      scene_name, write_table1, write_table2)
 
-__all__ = ["FOVEA_RADIUS_DEG", "PSNR_CAP", "PSNRResult", "fovea_radius_px", "foveal_mask", "psnr", "salient_mask",
-           "ssim", "image_grid", "plot_series", "ptpe_heatmap", "DISPLAY_NAMES", "METHOD_ORDER", "TABLE1_FIELDS",
+__all__ = ["FOVEA_RADIUS_DEG", "PSNR_CAP", "PSNRResult", "fovea_radius_px", "foveal_mask", "psnr", "read_png",
+           "salient_mask", "ssim", "image_grid", "plot_series", "ptpe_heatmap", "DISPLAY_NAMES", "METHOD_ORDER", "TABLE1_FIELDS",
            "TABLE2_FIELDS", "display_name", "format_count", "scene_name", "write_table1", "write_table2"]

@@ -21,6 +21,12 @@ FOVEA_RADIUS_DEG = 7.5     # §5.1: "FOV angle 15°" is the foveal field's diame
 SSIM_SIGMA = 1.5           # Wang et al. 2004
 
 
+def read_png(path) -> np.ndarray:
+    """An image file as an (H, W, 3) uint8 array (an alpha channel is dropped)."""
+    import imageio.v3 as iio
+    return np.asarray(iio.imread(path))[..., :3]
+
+
 @dataclass(frozen=True)
 class PSNRResult:
     value: float    # dB, at most the cap

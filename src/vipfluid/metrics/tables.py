@@ -27,7 +27,7 @@ import io
 import math
 from pathlib import Path
 
-from ..io.output import _atomic, write_json_atomic
+from ..io.output import write_atomic, write_json_atomic
 
 METHOD_ORDER = ("lores", "fovfluid", "vip", "vip-tsp", "hires")
 DISPLAY_NAMES = {"lores": "LoRes", "fovfluid": "FovFluid", "vip": "Ours", "vip-tsp": "Ours-TSp", "hires": "HiRes"}
@@ -180,12 +180,12 @@ def _write(rows, out_dir, name: str, fields, metrics, title: str, header: str, n
     out = Path(out_dir)
     paths = {ext: out / f"{name}.{ext}" for ext in ("md", "csv", "json")}
     text = _markdown(rows, metrics, title, header, notes)
-    _atomic(paths["md"], lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
+    write_atomic(paths["md"], lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=list(fields), lineterminator="\n")
     w.writeheader()
     w.writerows({k: _csv_value(r.get(k)) for k in fields} for r in rows)
-    _atomic(paths["csv"], lambda tmp: Path(tmp).write_text(buf.getvalue(), encoding="utf-8"))
+    write_atomic(paths["csv"], lambda tmp: Path(tmp).write_text(buf.getvalue(), encoding="utf-8"))
     write_json_atomic(paths["json"], {"table": name, "title": title, "header": header, "fields": list(fields),
                                       "rows": [{k: _json_value(r.get(k)) for k in fields} for r in rows]})
     return paths

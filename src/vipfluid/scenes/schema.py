@@ -14,12 +14,12 @@ from typing import Annotated, Literal, Union
 
 from pydantic import Field, model_validator
 
-from ..config import ConfigError, SolverConfig, Vec3, _Strict, validate
+from ..config import ConfigError, SolverConfig, StrictModel, Vec3, validate
 
 Positive = Annotated[float, Field(gt=0)]
 
 
-class Box(_Strict):
+class Box(StrictModel):
     min: Vec3
     max: Vec3
 
@@ -45,7 +45,7 @@ class BoxCollider(Box):
     type: Literal["box"] = "box"
 
 
-class PlaneCollider(_Strict):
+class PlaneCollider(StrictModel):
     """A solid half-space: everything on the side opposite ``normal`` is solid."""
     type: Literal["plane"] = "plane"
     point: Vec3
@@ -62,7 +62,7 @@ class PlaneCollider(_Strict):
 Collider = Annotated[Union[BoxCollider, PlaneCollider], Field(discriminator="type")]
 
 
-class Emitter(_Strict):
+class Emitter(StrictModel):
     """A circular nozzle emitting fluid at ``speed`` along ``direction`` (a jet or a faucet)."""
     center: Vec3
     direction: Vec3
@@ -89,26 +89,26 @@ class Sink(Box):
     """Particles whose centre enters this box are removed (a drain)."""
 
 
-class Camera(_Strict):
+class Camera(StrictModel):
     eye: Vec3
     look_at: Vec3
     up: Vec3 = (0.0, 1.0, 0.0)
     fov_y_deg: Annotated[float, Field(gt=1, lt=179)] = 50.0
 
 
-class Fluid(_Strict):
+class Fluid(StrictModel):
     rest_density: Positive = 1000.0
     blocks: list[Box] = Field(default_factory=list)
     reference_volume: Positive | None = None
     """Volume that defines n*; defaults to the summed block volume."""
 
 
-class Defaults(_Strict):
+class Defaults(StrictModel):
     n_star: Annotated[int, Field(ge=8)] = 16000
     frames: Annotated[int, Field(ge=1)] = 200
 
 
-class Scene(_Strict):
+class Scene(StrictModel):
     name: str
     description: str
     domain: Box

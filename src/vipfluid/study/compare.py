@@ -24,7 +24,7 @@ from typing import Annotated, Literal
 import numpy as np
 from pydantic import Field, model_validator
 
-from ..config import ConfigError, _Strict, validate
+from ..config import ConfigError, StrictModel, validate
 from .present import (LiveClip, Presenter, ResponseLog, frame_folder, parse_int, parse_text, play, png_paths,
                       read_csv, recorded_intervals, save_figure, stable_seed, utc_now, video_fps, video_frames)
 
@@ -33,7 +33,7 @@ COMPARE_COLUMNS = ["participant", "session", "task", "block", "group", "trial", 
 Seconds = Annotated[float, Field(ge=0)]
 
 
-class Question(_Strict):
+class Question(StrictModel):
     name: str
     prompt: str
     points: Annotated[int, Field(ge=2, le=9)]
@@ -48,7 +48,7 @@ AFC_QUESTION = Question(name="preference", points=2,
                         prompt="Which one had the better spatiotemporal quality and performance?")
 
 
-class Live(_Strict):
+class Live(StrictModel):
     scene: str = "single-dam"
     method: str = "vip"
     n_star: Annotated[int, Field(ge=8)] | None = None
@@ -58,7 +58,7 @@ class Live(_Strict):
     height: Annotated[int, Field(ge=16)] = 360
 
 
-class Condition(_Strict):
+class Condition(StrictModel):
     method: str
     block: str = "main"
     group: str | None = None                    # analysis group (default: the block)
@@ -82,7 +82,7 @@ class Condition(_Strict):
         return self.group or self.block
 
 
-class Session(_Strict):
+class Session(StrictModel):
     task: Literal["likert", "2afc"]
     duration_s: Annotated[float, Field(gt=0)] = 30.0     # §5.3: 30 s per method
     rest_s: Seconds = 30.0                               # T1: 30 s rest; T2: 1 min between pairs
@@ -381,12 +381,12 @@ def figure_afc(res: dict, path) -> None:
 
 def write_analysis(responses, out, order: list[str] | None = None) -> dict:
     """`vipfluid study analyze`: summary.md, analysis.json and the figures in ``out``."""
-    from ..io.output import _atomic, write_json_atomic
+    from ..io.output import write_atomic, write_json_atomic
     res = analyze(read_compare(responses), order)
     out = Path(out)
     write_json_atomic(out / "analysis.json", {"source": str(responses), **res})
     text = summary_markdown(res, Path(responses).name)
-    _atomic(out / "summary.md", lambda tmp: Path(tmp).write_text(text))
+    write_atomic(out / "summary.md", lambda tmp: Path(tmp).write_text(text))
     if res["likert"]:
         figure_likert(res, out / "figure9-likert.png")
     if res["afc"]:

@@ -198,7 +198,7 @@ def heatmap(cm: CellMeans, result: dict, path, title: str = "PTPE heatmap") -> N
 
 def write_fit(out, responses_path, level: float = 4.0, n_bootstrap: int = 200, title: str = "PTPE heatmap") -> dict:
     """`vipfluid study fit`: fit.json, ptpe.toml and figure6-ptpe-heatmap.png in ``out``."""
-    from ..io.output import _atomic, write_json_atomic
+    from ..io.output import write_atomic, write_json_atomic
     responses = read_responses(responses_path)
     cm = cell_means(responses)
     result = fit_ptpe(cm, level)
@@ -207,7 +207,7 @@ def write_fit(out, responses_path, level: float = 4.0, n_bootstrap: int = 200, t
     out = Path(out)
     write_json_atomic(out / "fit.json", {"source": str(responses_path), **result})
     text = toml_snippet(result, Path(responses_path).name)
-    _atomic(out / "ptpe.toml", lambda tmp: Path(tmp).write_text(text))
+    write_atomic(out / "ptpe.toml", lambda tmp: Path(tmp).write_text(text))
     heatmap(cm, result, out / "figure6-ptpe-heatmap.png", title)
     return result
 

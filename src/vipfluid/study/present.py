@@ -397,8 +397,8 @@ def rate_stats(times: np.ndarray) -> tuple[float, float]:
 def save_figure(fig, path) -> None:
     """Save a matplotlib figure as PNG atomically (temporary name, then rename) and close it."""
     import matplotlib.pyplot as plt
-    from ..io.output import _atomic
-    _atomic(Path(path), lambda tmp: fig.savefig(tmp, format="png"))
+    from ..io.output import write_atomic
+    write_atomic(Path(path), lambda tmp: fig.savefig(tmp, format="png"))
     plt.close(fig)
 
 

@@ -9,7 +9,7 @@ from typing import Annotated, Literal
 import numpy as np
 from pydantic import Field
 
-from ..config import _Strict, validate
+from ..config import ConfigError, StrictModel, validate
 from .ptpe import DEFAULT_WINDOW, PAPER_A, PAPER_B
 
 # The default model clock: a least-squares line through the paper's Table 2 LoRes and HiRes
@@ -19,7 +19,7 @@ from .ptpe import DEFAULT_WINDOW, PAPER_A, PAPER_B
 PAPER_GPU_CLOCK = {"clock_c0_ms": 15.46, "clock_c1_us": 0.1005, "clock_c2_us": 0.0503}
 
 
-class TemporalConfig(_Strict):
+class TemporalConfig(StrictModel):
     """Temporal acceleration settings (the ``[temporal]`` table of a scene or a --temporal file)."""
 
     controller: Literal["ptpe", "off"] = "ptpe"
@@ -61,3 +61,23 @@ class TemporalConfig(_Strict):
         (solved = the rounded product, as the frame counted it)."""
         n = np.asarray(particles, dtype=float)
         return self.clock_ms(np.round(n * np.asarray(active_fraction, dtype=float)), n)
+
+
+def load_temporal(path) -> dict:
+    """Temporal settings from a TOML file (``--temporal``, a `study fit` result): its
+    ``[temporal]`` table, or its top-level keys. ``None`` gives ``{}``. Validated by
+    :meth:`TemporalConfig.from_dict` where they are used."""
+    if path is None:
+        return {}
+    import tomllib
+    from pathlib import Path
+    try:
+        data = tomllib.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"--temporal: no such file {path}") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+        raise ConfigError(f"--temporal: {path} is not valid TOML ({err})") from None
+    data = data.get("temporal", data)
+    if not isinstance(data, dict):
+        raise ConfigError(f"--temporal: {path}: expected a [temporal] table")
+    return dict(data)

@@ -76,3 +76,15 @@ class FrameRateWindow:
         mu, delta = float(f.mean()), float(f.std())
         t = tau(mu, delta, self.a, self.b)
         return PTPEState(mu, delta, t, beta(t, self.b), k)
+
+
+def frame_rate_stats(ms, a: float, b: float) -> dict:
+    """fps mean and standard deviation of per-frame times (ms) and Eq. 11's tau over the run
+    (non-finite and non-positive times are left out); all None when no time is left."""
+    ms = np.asarray(ms, float)
+    ms = ms[np.isfinite(ms) & (ms > 0)]
+    if len(ms) == 0:
+        return {"fps_mean": None, "fps_std": None, "tau": None}
+    fps = 1000.0 / ms
+    mu, delta = float(fps.mean()), float(fps.std())
+    return {"fps_mean": mu, "fps_std": delta, "tau": tau(mu, delta, a, b)}

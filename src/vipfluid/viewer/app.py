@@ -28,8 +28,9 @@ from pathlib import Path
 import numpy as np
 
 from ..config import ConfigError
-from .cli import DEFAULT_N_STAR    # interactive on two CPU cores (docs/viewer.md)
-from .controller import HELP, SALIENCY_VIEW, VIEWS, Controller, ScriptEvent, parse_script, window_to_eye_uv
+from ..timing import ms_since
+from .controller import (DEFAULT_N_STAR, HELP, SALIENCY_VIEW, VIEWS, Controller, ScriptEvent, parse_script,
+                         window_to_eye_uv)
 
 log = logging.getLogger("vipfluid")
 
@@ -405,7 +406,7 @@ class Viewer:
         gui.show()
         self.frames_shown += 1
         if stepped:
-            ms = (time.perf_counter() - t0) * 1e3
+            ms = ms_since(t0)
             if self._skip_clock:
                 self._skip_clock = False
             elif ms > 0:

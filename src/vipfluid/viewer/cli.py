@@ -4,9 +4,7 @@ from __future__ import annotations
 import argparse
 
 from ..backend import ARCHES
-from .controller import VIEWS
-
-DEFAULT_N_STAR = 1000   # keep equal to vipfluid.viewer.app.DEFAULT_N_STAR (not imported: app imports Taichi)
+from .controller import DEFAULT_N_STAR, VIEWS
 
 
 def _int_in(name: str, lo: int, hi: int):

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from ..config import ConfigError
 
 VIEWS = ("shaded", "level", "saliency", "depth", "normal")
+DEFAULT_N_STAR = 1000      # the viewer's default n*: interactive on two CPU cores (docs/viewer.md)
 SALIENCY_VIEW = "saliency"
 
 # (key, shift) -> action; shift=None matches either
