@@ -1,7 +1,7 @@
 """The adaptive methods run through the whole pipeline (gaze -> saliency -> split/merge -> PBF).
 
-Smoke level only: issue 4's acceptance runs (500 frames, density error within 3x of hires) are
-not met yet, see the issue notes."""
+Smoke level only: the long-run behaviour of vip (its liquid gains energy from split and merge)
+is measured in docs/results/vip-adapt-energy.md and listed under the README's known gaps."""
 import numpy as np
 import pytest
 

@@ -1,4 +1,4 @@
-"""SSF renderer tests (CPU): analytic scenes first, tolerant golden images second (STYLE 10).
+"""SSF renderer tests (CPU): analytic scenes first, tolerant golden images second (docs/conventions.md, 10).
 
 Golden images live in tests/golden/render/<mode>.png (160x90). They are compared with a
 tolerance and rewritten only when the environment variable VIPFLUID_UPDATE_GOLDEN=1 is set:

@@ -1,4 +1,5 @@
-"""Command line: ``vipfluid run | scenes`` (``render``, ``eval``, ``view``, ``study`` come with later issues).
+"""Command line: ``vipfluid run | render | scenes``, and ``eval``, ``view``, ``study``, whose parsers live
+beside their code (``eval/cli.py``, ``viewer/cli.py``, ``study/cli.py``) and are dispatched from here.
 
 Bad input gets one line naming the field and what was expected, exit status 2, no traceback,
 and nothing is written before every argument has been checked.

@@ -42,7 +42,8 @@ class SolverConfig(StrictModel):
     density_tolerance: Annotated[float, Field(gt=0, lt=1)] = 0.005
     """Stop iterating once the mean compression mean(max(ρ/ρ0 - 1, 0)) is below this."""
     support_factor: Annotated[float, Field(ge=2.0, le=8.0)] = 4.2
-    """Support radius over particle radius, h = support_factor * r (see PITFALLS: 4.2)."""
+    """Support radius over particle radius, h = support_factor * r (why 4.2: docs/pitfalls.md and
+    docs/decisions/solver-parameters.md)."""
     relaxation: Annotated[float, Field(ge=0, le=10)] = 0.5
     """Constraint-force mixing ε of λ, relative to the rest-lattice denominator."""
     scorr_k: Annotated[float, Field(ge=0, le=1)] = 0.05

@@ -66,7 +66,7 @@ class Simulation:
     scene: a shipped scene name, a path to a scene TOML, or a :class:`Scene`.
     n_star: baseline count n* (coarsest-level particles of the reference volume, §5.2.1);
         default from the scene.
-    method: ``lores`` | ``hires`` (more come with the adaptive issues).
+    method: ``lores`` | ``hires`` | ``fovfluid`` | ``vip`` | ``vip-tsp`` (:mod:`vipfluid.methods`).
     seed: seeds the initial jitter (and every later random choice).
     arch: Taichi backend (cpu | cuda | vulkan | auto), initialised on first use.
     solver: overrides of :class:`vipfluid.config.SolverConfig` fields.

@@ -1,7 +1,8 @@
 """The paper's Tables 1 and 2 as data, and a row-by-row comparison of an evaluation with them.
 
-Values are copied from ../shared/paper/vip-fluid.txt (§5.2). The paper's Table 1 is at n* = 32k
-("with a baseline particle count of n* = 32k", §5.2.1); its Table 2 has n* = 16k and 32k. The
+Values are copied from the paper (ViP-Fluid, "Visual Perception Driven Method for VR Fluid
+Rendering", §5.2). The paper's Table 1 is at n* = 32k ("with a baseline particle count of
+n* = 32k", §5.2.1); its Table 2 has n* = 16k and 32k. The
 comparison is about *orderings*: absolute values cannot match (another renderer, resolution,
 display and machine), but which method is better than which should. For every row it lists the
 pairs of methods whose order differs from the paper's; a pair tied on one side is a tie, not a
