@@ -147,3 +147,20 @@ def test_golden_image_anisotropic(mode):
     d = np.abs(ref.astype(np.int16) - img.astype(np.int16))
     assert d.mean() < 1.0, f"mean abs difference {d.mean():.2f}"
     assert np.mean(d.max(axis=2) > 24) < 0.01
+
+
+def test_capacity_growth_keeps_ellipsoids():
+    """More particles than the capacity: the fields are reallocated and the kernels must write the
+    new ones (a data-oriented kernel reading self.fields kept the old ones: an empty frame)."""
+    from vipfluid.render import Environment, Renderer, RenderSettings
+    cam = _cam()
+    ren = Renderer(cam, RenderSettings(anisotropic=True), Environment(floor_y=None), share_buffers=False)
+    x1, r = _slab(6, 3, 6, r=0.03)
+    ren.render(x1, r)
+    x2, _ = _slab(12, 4, 12, r=0.03)            # 576 -> beyond the first capacity of 1024? make sure
+    x2 = np.concatenate([x2, x2 + np.array([0.0, 0.0, -0.5], np.float32)])
+    assert len(x2) > 1024
+    ren.render(x2, r)
+    g = ren.gbuffer.numpy()
+    assert g["mask"].sum() > 1000
+    assert np.allclose(ren.ellipsoids()["centre"].shape, (len(x2), 3))

@@ -83,8 +83,11 @@ class Anisotropy:
         self._alloc(_pow2(n), _pow2(ncell + 1, 1 << 12))
         self._k_upload(n, x, r, order.astype(np.int32), self.xs, self.rs)
         self._k_upload_start(ncell + 1, start, self.start)
+        # the fields go in as arguments: a kernel that read self.xs would keep the fields it was
+        # compiled with after a reallocation (and write the centres of a grown run into stale ones)
         self._k_cov(n, x, r, float(lo[0]), float(lo[1]), float(lo[2]), 1.0 / cs, nx, ny, nz,
-                    float(support_ratio), float(max_ratio), int(min_neighbors), float(smoothing))
+                    float(support_ratio), float(max_ratio), int(min_neighbors), float(smoothing),
+                    self.xs, self.rs, self.start, self.centre, self.M, self.S, self.nbrs)
         self.last = {"n": n}
 
     @ti.kernel
@@ -103,7 +106,9 @@ class Anisotropy:
     @ti.kernel
     def _k_cov(self, n: ti.i32, x_in: ti.types.ndarray(), r_in: ti.types.ndarray(), ox: ti.f32,
                oy: ti.f32, oz: ti.f32, inv: ti.f32, nx: ti.i32, ny: ti.i32, nz: ti.i32,
-               support_ratio: ti.f32, max_ratio: ti.f32, min_neighbors: ti.i32, smoothing: ti.f32):
+               support_ratio: ti.f32, max_ratio: ti.f32, min_neighbors: ti.i32, smoothing: ti.f32,
+               xs: ti.template(), rs: ti.template(), start: ti.template(), centre_out: ti.template(),
+               M_out: ti.template(), S_out: ti.template(), nbrs_out: ti.template()):
         for i in range(n):
             p = ti.math.vec3(x_in[i, 0], x_in[i, 1], x_in[i, 2])
             ri = r_in[i]
@@ -123,12 +128,12 @@ class Anisotropy:
                         row = (z * ny + y) * nx
                         c0 = row + ti.max(ix - 1, 0)
                         c1 = row + ti.min(ix + 1, nx - 1)
-                        for k in range(self.start[c0], self.start[c1 + 1]):
-                            d = self.xs[k] - p
+                        for k in range(start[c0], start[c1 + 1]):
+                            d = xs[k] - p
                             q2 = d.dot(d)
                             if q2 < h * h:
                                 q = ti.sqrt(q2) / h
-                                vr = self.rs[k] / ri
+                                vr = rs[k] / ri
                                 w = (1.0 - q * q * q) * vr * vr * vr
                                 sw += w
                                 sd += w * d
@@ -136,8 +141,8 @@ class Anisotropy:
                                 cnt += 1
             m = sd / sw                          # the particle itself is in the sum: sw >= 1
             C = sdd / sw - m.outer_product(m)
-            self.centre[i] = p + smoothing * m
-            self.nbrs[i] = cnt - 1
+            centre_out[i] = p + smoothing * m
+            nbrs_out[i] = cnt - 1
             Mi = ti.Matrix.identity(ti.f32, 3) / ri
             Si = ti.Matrix.identity(ti.f32, 3) * (ri * ri)
             if cnt - 1 >= min_neighbors:
@@ -155,8 +160,8 @@ class Anisotropy:
                                         [0.0, 0.0, 1.0 / a[2]]]) @ V.transpose()
                     Si = V @ ti.Matrix([[a[0] * a[0], 0.0, 0.0], [0.0, a[1] * a[1], 0.0],
                                         [0.0, 0.0, a[2] * a[2]]]) @ V.transpose()
-            self.M[i] = Mi
-            self.S[i] = Si
+            M_out[i] = Mi
+            S_out[i] = Si
 
     def numpy(self, n: int) -> dict[str, np.ndarray]:
         """centre (n, 3), M (n, 3, 3), S (n, 3, 3), neighbours (n,) of the last :meth:`compute`."""
