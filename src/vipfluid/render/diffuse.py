@@ -37,8 +37,8 @@ class DiffuseConfig(BaseModel):
     ta_range: tuple[float, float] = (2.0, 10.0)    # trapped-air potential clamp (m/s, summed)
     wc_range: tuple[float, float] = (2.0, 8.0)     # wave-crest potential clamp (dimensionless sum)
     ke_range: tuple[float, float] = (0.5, 4.0)     # kinetic energy per kg (J/kg)
-    k_ta: float = Field(120.0, ge=0.0)             # diffuse particles per second per unit potential
-    k_wc: float = Field(120.0, ge=0.0)
+    k_ta: float = Field(40.0, ge=0.0)             # diffuse particles per second per unit potential
+    k_wc: float = Field(40.0, ge=0.0)
     lifetime: tuple[float, float] = (0.6, 1.6)     # lifetime range (s): foam ages, bubbles at half the rate
     buoyancy: float = Field(1.5, ge=0.0)           # k_b: bubble buoyancy in units of g
     drag: float = Field(0.5, ge=0.0, le=1.0)       # k_d: bubble velocity pulled to the liquid's per frame
