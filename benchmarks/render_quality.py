@@ -1,0 +1,329 @@
+"""Issue 15's measurements of the shaded view: a script, not a test (minutes on 2 CPU cores).
+
+    VIPFLUID_THREADS=1 python benchmarks/render_quality.py [--n-star 250] [--frames 50 100 150]
+        [--parts pool,mesh,timing,figure] [--out benchmarks/results/render_quality.json]
+        [--figure docs/img/render-old-vs-new.jpg] [--cache runs/render_quality]
+
+1. pool: a resting pool (hires, settled --pool-seconds), rendered isotropic and anisotropic at
+   960x540: the share of the liquid's top-surface pixels whose world normal is within 3 deg of
+   straight up, and the mean absolute per-pixel change of the shaded image (0..255) from one frame
+   to the next.
+2. mesh: for frames 50/100/150 of each scene (hires), the SSF depth buffer against the depth of the
+   splashsurf mesh of the same particles, rasterised here at the same camera (ray-triangle per pixel
+   in a Taichi kernel, depth-tested against the same environment): median and 90th percentile of
+   |difference| / r over pixels both cover, and each one's coverage of the other's pixels.
+3. timing: ms per pass of today's shaded path (spheres, no diffuse) and of the new one (anisotropic
+   + diffuse particles, with the diffuse step itself) at 960x540 and at the --hmd resolution
+   (1440x1600 per eye, stereo), on single-dam frame 100 (hires).
+4. figure: old against new, all three scenes, the frames above, hires and vip.
+
+Simulated states are cached in --cache (npz) so that a rerun only renders.
+"""
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+SCENES = ("single-dam", "jet-impact", "faucet")
+UP_TOL_DEG = 3.0
+
+
+# ------------------------------------------------------------------------------------------------
+# simulation (cached)
+def simulate(scene: str, method: str, n_star: int, frames: list[int], cache: Path, seed: int = 0) -> dict:
+    """{frame: {x, v, r, level, diffuse, diffuse_ms}} for the asked frames; diffuse particles are
+    stepped every frame, as `vipfluid run --render` does."""
+    path = cache / f"{scene}-{method}-{n_star}-{max(frames)}.npz"
+    if path.exists():
+        z = np.load(path)
+        return {f: {k: z[f"{f}_{k}"] for k in ("x", "v", "r", "level", "diffuse", "diffuse_ms")} for f in frames}
+    from vipfluid import Simulation
+    from vipfluid.render.diffuse import DiffuseParticles
+    sim = Simulation(scene, n_star=n_star, method=method, seed=seed, arch="cpu", view_size=(960, 540))
+    sc = sim.scene
+    d = DiffuseParticles(seed=seed, gravity=sim.cfg.gravity, domain=(sc.domain.min, sc.domain.max))
+    out, ms = {}, []
+    t0 = time.perf_counter()
+    for f in range(1, max(frames) + 1):
+        sim.step()
+        st = sim.state()
+        ms.append(d.step(st["x"], st["v"], st["r"], sim.cfg.frame_dt)["ms"])
+        if f in frames:
+            out[f] = {"x": st["x"], "v": st["v"], "r": st["r"], "level": st["level"], "diffuse": d.x.copy(),
+                      "diffuse_ms": np.array(ms[-20:])}
+    print(f"  simulated {scene} {method} n*={n_star}: {max(frames)} frames in {time.perf_counter() - t0:.0f} s",
+          file=sys.stderr)
+    cache.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(path, **{f"{f}_{k}": v for f, s in out.items() for k, v in s.items()})
+    return out
+
+
+def pool_scene():
+    from vipfluid.scenes import scene_from_dict
+    return scene_from_dict({
+        "name": "pool", "description": "a resting pool",
+        "domain": {"min": [0.0, 0.0, 0.0], "max": [1.0, 0.6, 0.6]},
+        "fluid": {"blocks": [{"min": [0.0, 0.0, 0.0], "max": [1.0, 0.15, 0.6]}]},
+        "camera": {"eye": [0.5, 0.9, 1.3], "look_at": [0.5, 0.1, 0.3], "fov_y_deg": 50.0},
+        "defaults": {"n_star": 250, "frames": 120}})
+
+
+# ------------------------------------------------------------------------------------------------
+def renderers(scene, w, h, stereo=False):
+    from vipfluid.render.scene_view import renderer_for
+    old = renderer_for(scene, "shaded", stereo, w, h, 4, share_buffers=False)
+    new = renderer_for(scene, "shaded", stereo, w, h, 4, share_buffers=False, anisotropic=True)
+    return old, new
+
+
+def world_normals(ren) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(mask, world normal (H, W, 3), world position (H, W, 3)) of the last mono frame."""
+    g = ren.gbuffer.numpy()
+    cam = ren.camera
+    R, U, F = cam.basis()
+    n = g["normal"]
+    nw = n[..., :1] * R + n[..., 1:2] * U - n[..., 2:3] * F
+    jj, ii = np.mgrid[0:cam.height, 0:cam.width]
+    f = cam.focal_px
+    d = (R * ((ii + 0.5 - cam.width / 2) / f)[..., None] - U * ((jj + 0.5 - cam.height / 2) / f)[..., None] + F)
+    z = np.where(g["mask"], g["depth"], 0.0)
+    p = np.asarray(cam.eye) + z[..., None] * d
+    return g["mask"], nw, p
+
+
+def pool(n_star: int, seconds: float, cache: Path) -> dict:
+    from vipfluid import Simulation
+    sc = pool_scene()
+    path = cache / f"pool-{n_star}-{seconds}.npz"
+    if path.exists():
+        z = np.load(path)
+        a, b, r = z["a"], z["b"], z["r"]
+    else:
+        sim = Simulation(sc, n_star=n_star, method="hires", seed=0, arch="cpu")
+        for _ in range(int(round(seconds * 60))):
+            sim.step()
+        a = sim.state()["x"]
+        sim.step()
+        b, r = sim.state()["x"], sim.state()["r"]
+        cache.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(path, a=a, b=b, r=r)
+    res = {"particles": int(len(a)), "r": float(r.min()), "settled_s": seconds, "resolution": "960x540"}
+    for name, ren in zip(("isotropic", "anisotropic"), renderers(sc, 960, 540)):
+        img0 = ren.render(a, r).astype(np.int16)
+        mask, nw, p = world_normals(ren)
+        top = p[..., 1] > 0.15 - 3.0 * r.min()      # the pool's top surface (not the meniscus at the walls)
+        sel = mask & top
+        ang = np.degrees(np.arccos(np.clip(nw[..., 1][sel], -1, 1)))
+        img1 = ren.render(b, r).astype(np.int16)
+        res[name] = {"surface_px": int(sel.sum()), "within_3deg": float(np.mean(ang < UP_TOL_DEG)),
+                     "median_deg": float(np.median(ang)), "p95_deg": float(np.percentile(ang, 95)),
+                     "flicker_mean_abs": float(np.abs(img1 - img0).mean()),
+                     "flicker_mean_abs_liquid": float(np.abs(img1 - img0)[mask].mean())}
+    return res
+
+
+# ------------------------------------------------------------------------------------------------
+# mesh rasteriser (Taichi): exact ray-triangle depth per pixel, integer atomic min (deterministic)
+_RASTER = None
+
+
+def _raster_kernel():
+    global _RASTER
+    if _RASTER is not None:
+        return _RASTER
+    import taichi as ti
+
+    from vipfluid.render import kernels as K
+
+    @ti.kernel
+    def raster(nt: ti.i32, cam: ti.template(), v: ti.types.ndarray(), tri: ti.types.ndarray(),
+               env_depth: ti.template(), bits: ti.template()):
+        fc = cam[4]
+        wh = cam[5]
+        for t in range(nt):
+            a = K._to_eye(cam, ti.math.vec3(v[tri[t, 0], 0], v[tri[t, 0], 1], v[tri[t, 0], 2]))
+            b = K._to_eye(cam, ti.math.vec3(v[tri[t, 1], 0], v[tri[t, 1], 1], v[tri[t, 1], 2]))
+            c = K._to_eye(cam, ti.math.vec3(v[tri[t, 2], 0], v[tri[t, 2], 1], v[tri[t, 2], 2]))
+            if a.z > 1e-3 and b.z > 1e-3 and c.z > 1e-3:
+                ax, ay = fc[1] + fc[0] * a.x / a.z, fc[2] - fc[0] * a.y / a.z
+                bx, by = fc[1] + fc[0] * b.x / b.z, fc[2] - fc[0] * b.y / b.z
+                cx, cy = fc[1] + fc[0] * c.x / c.z, fc[2] - fc[0] * c.y / c.z
+                x0 = ti.max(ti.cast(ti.floor(ti.min(ax, ti.min(bx, cx))), ti.i32), 0)
+                x1 = ti.min(ti.cast(ti.floor(ti.max(ax, ti.max(bx, cx))), ti.i32) + 1, ti.cast(wh[0], ti.i32))
+                y0 = ti.max(ti.cast(ti.floor(ti.min(ay, ti.min(by, cy))), ti.i32), 0)
+                y1 = ti.min(ti.cast(ti.floor(ti.max(ay, ti.max(by, cy))), ti.i32) + 1, ti.cast(wh[1], ti.i32))
+                nrm = (b - a).cross(c - a)
+                den_area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+                if ti.abs(den_area) > 1e-12:
+                    for py in range(y0, y1):
+                        for px in range(x0, x1):
+                            qx = px + 0.5
+                            qy = py + 0.5
+                            w0 = ((bx - qx) * (cy - qy) - (by - qy) * (cx - qx)) / den_area
+                            w1 = ((cx - qx) * (ay - qy) - (cy - qy) * (ax - qx)) / den_area
+                            w2 = 1.0 - w0 - w1
+                            if w0 >= 0.0 and w1 >= 0.0 and w2 >= 0.0:
+                                D = K._ray(cam, qx, qy)
+                                dn = nrm.dot(D)
+                                if ti.abs(dn) > 1e-20:
+                                    z = nrm.dot(a) / dn
+                                    if z > 0.0 and z < env_depth[py, px]:
+                                        ti.atomic_min(bits[py, px], ti.bit_cast(z, ti.i32))
+    _RASTER = raster
+    return raster
+
+
+def mesh_depth(ren, verts: np.ndarray, tris: np.ndarray) -> np.ndarray:
+    """Eye depth of the mesh per pixel of ``ren``'s last (mono) frame, inf where none."""
+    import taichi as ti
+
+    from vipfluid.render import kernels as K
+    b = ren._b
+    bits = ti.field(ti.i32, shape=(ren.camera.height, ren.camera.width))
+    bits.fill(K.FAR_BITS)
+    _raster_kernel()(int(len(tris)), b.cam, np.ascontiguousarray(verts, np.float32),
+                     np.ascontiguousarray(tris, np.int32), b.env_depth, bits)
+    z = bits.to_numpy().view(np.float32).astype(np.float64)
+    z[z >= 1e29] = np.inf
+    return z
+
+
+def mesh_compare(states: dict, scene_name: str) -> list[dict]:
+    from vipfluid.io.mesh import reconstruct
+    from vipfluid.scenes import load_scene
+    sc = load_scene(scene_name)
+    rows = []
+    old, new = renderers(sc, 960, 540)
+    from vipfluid.render.scene_view import renderer_for
+    unsmoothed = renderer_for(sc, "shaded", False, 960, 540, 4, share_buffers=False, anisotropic=True,
+                              aniso_smoothing=0.0)
+    for f, s in states.items():
+        r = float(s["r"].min())
+        t0 = time.perf_counter()
+        v, t = reconstruct(s["x"], r)
+        mesh_s = time.perf_counter() - t0
+        for name, ren in (("isotropic", old), ("anisotropic", new), ("anisotropic, no centre smoothing", unsmoothed)):
+            ren.render(s["x"], s["r"])
+            g = ren.gbuffer.numpy()
+            zm = mesh_depth(ren, v, t)
+            ms, mm = g["mask"], np.isfinite(zm)
+            both = ms & mm
+            d = np.abs(g["depth"][both] - zm[both]) / r
+            rows.append({"scene": scene_name, "frame": f, "path": name, "r": r, "resolution": "960x540",
+                         "median_r": float(np.median(d)) if d.size else None,
+                         "p90_r": float(np.percentile(d, 90)) if d.size else None,
+                         "ssf_covers_mesh": float(both.sum() / max(mm.sum(), 1)),
+                         "mesh_covers_ssf": float(both.sum() / max(ms.sum(), 1)),
+                         "signed_median_r": float(np.median((g["depth"][both] - zm[both]) / r)) if d.size else None,
+                         "triangles": int(len(t)), "mesh_s": mesh_s})
+    return rows
+
+
+# ------------------------------------------------------------------------------------------------
+def timing(state: dict, reps: int = 7) -> list[dict]:
+    from vipfluid.scenes import load_scene
+    sc = load_scene("single-dam")
+    out = []
+    diffuse_step_ms = float(np.median(state["diffuse_ms"]))
+    for (w, h, stereo, label) in ((960, 540, False, "960x540"), (1440, 1600, True, "hmd 1440x1600 x2")):
+        old, new = renderers(sc, w, h, stereo)
+        row = {"resolution": label, "particles": int(len(state["x"])), "diffuse": int(len(state["diffuse"])),
+               "diffuse_step_ms": diffuse_step_ms}
+        for name, ren, kw in (("old", old, {}), ("new", new, {"diffuse": state["diffuse"]})):
+            ren.render(state["x"], state["r"], **kw)            # warm-up: compilation
+            samples = []
+            for _ in range(reps):
+                ren.render(state["x"], state["r"], **kw)
+                samples.append(dict(ren.timings))
+            row[name] = {k: statistics.median(s.get(k, 0.0) for s in samples) for k in samples[0]}
+        row["new_total_with_step"] = row["new"]["total"] + diffuse_step_ms
+        row["overhead"] = row["new_total_with_step"] / row["old"]["total"] - 1.0
+        out.append(row)
+        print(f"  timing {label}: old {row['old']['total']:.0f} ms, new {row['new']['total']:.0f} ms "
+              f"+ diffuse step {diffuse_step_ms:.0f} ms: {100 * row['overhead']:+.0f} %", file=sys.stderr)
+    return out
+
+
+# ------------------------------------------------------------------------------------------------
+def figure(all_states: dict, frames: list[int], path: Path, panel=(384, 216)) -> None:
+    """Rows: scene x method; columns: frame x (old, new). Labels drawn as simple text strips."""
+    import imageio.v3 as iio
+
+    from vipfluid.scenes import load_scene
+    from skimage.transform import resize
+    rows = []
+    for (scene, method), states in all_states.items():
+        old, new = renderers(load_scene(scene), 960, 540)
+        row = []
+        for f in frames:
+            s = states[f]
+            for ren, kw in ((old, {}), (new, {"diffuse": s["diffuse"]})):
+                img = ren.render(s["x"], s["r"], **kw)
+                img = (resize(img, (panel[1], panel[0], 3), anti_aliasing=True) * 255 + 0.5).astype(np.uint8)
+                row.append(img)
+        rows.append(np.concatenate(row, axis=1))
+    grid = np.concatenate(rows, axis=0)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    iio.imwrite(path, grid, quality=82) if path.suffix.lower() in (".jpg", ".jpeg") else iio.imwrite(path, grid)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n-star", type=int, default=250)
+    ap.add_argument("--frames", type=int, nargs="+", default=[50, 100, 150])
+    ap.add_argument("--pool-seconds", type=float, default=2.0)
+    ap.add_argument("--parts", default="pool,mesh,timing,figure")
+    ap.add_argument("--methods", default="hires,vip", help="figure rows")
+    ap.add_argument("--out", default="benchmarks/results/render_quality.json")
+    ap.add_argument("--figure", default="docs/img/render-old-vs-new.jpg")
+    ap.add_argument("--cache", default="runs/render_quality")
+    a = ap.parse_args(argv)
+    import vipfluid.backend
+    vipfluid.backend.init("cpu", threads=int(os.environ.get("VIPFLUID_THREADS", "0")) or None)
+    parts = set(a.parts.split(","))
+    cache = Path(a.cache)
+    res = {"n_star": a.n_star, "frames": a.frames, "machine": f"{platform.processor() or platform.machine()}, "
+           f"{os.cpu_count()} CPUs, VIPFLUID_THREADS={os.environ.get('VIPFLUID_THREADS', '')}"}
+    t_all = time.perf_counter()
+    if "pool" in parts:
+        res["pool"] = pool(a.n_star, a.pool_seconds, cache)
+        print(json.dumps(res["pool"], indent=1), file=sys.stderr)
+    states = {}
+    methods = a.methods.split(",")
+    if parts & {"mesh", "timing", "figure"}:
+        for sc in SCENES:
+            for m in (methods if "figure" in parts else ["hires"]):
+                states[(sc, m)] = simulate(sc, m, a.n_star, a.frames, cache)
+    if "mesh" in parts:
+        res["mesh"] = []
+        for sc in SCENES:
+            res["mesh"] += mesh_compare(states[(sc, "hires")], sc)
+        for r in res["mesh"]:
+            if r["median_r"] is None:
+                print(f"  mesh {r['scene']}@{r['frame']} {r['path']}: no pixel covered by both", file=sys.stderr)
+                continue
+            print(f"  mesh {r['scene']}@{r['frame']} {r['path']}: median {r['median_r']:.2f} r, p90 {r['p90_r']:.2f} r,"
+                  f" signed median {r['signed_median_r']:+.2f} r, ssf covers {100 * r['ssf_covers_mesh']:.1f} %, "
+                  f"mesh covers {100 * r['mesh_covers_ssf']:.1f} %", file=sys.stderr)
+    if "timing" in parts:
+        mid = a.frames[len(a.frames) // 2]
+        res["timing"] = timing(states[("single-dam", "hires")][mid])
+    if "figure" in parts:
+        figure({k: v for k, v in states.items() if k[1] in methods}, a.frames, Path(a.figure))
+        res["figure"] = a.figure
+    res["wall_s"] = time.perf_counter() - t_all
+    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(a.out).write_text(json.dumps(res, indent=1))
+    print(f"wrote {a.out} ({res['wall_s']:.0f} s)", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
