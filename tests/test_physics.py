@@ -98,7 +98,7 @@ def test_constraint_projection_conserves_momentum():
     x = 0.5 + (p.x.to_numpy()[:n] - 0.5) * 0.9 + rng.normal(0, 0.002, (n, 3))  # compressed: C > 0
     p.set(x, np.zeros((n, 3)), lv, sim.table)
     sv.set_level_range(0, 3)
-    sv._k_predict(n, 0.0, 0.0, 0.0, 0.0, 0)
+    sv._k_predict(n, 0.0, 0.0, 0.0, 0.0, 0, 1.0)
     sv.grid.sort(sv.xp, sv.alive, n)
     sv._k_gather(n); sv._k_scatter_back(n)
     assert sv.grid.build(sv.xp, p.h, n) <= 512  # complete, hence symmetric, neighbour lists

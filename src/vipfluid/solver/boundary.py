@@ -13,7 +13,7 @@ Two roles, both per particle:
 import numpy as np
 import taichi as ti
 
-from .kernels import wall_fraction_grad_ti, wall_fraction_ti
+from .kernels import cubic_wall_fraction_grad_ti, cubic_wall_fraction_ti, wall_fraction_ti
 
 MAX_PLANES = 64
 MAX_BOXES = 64
@@ -88,7 +88,7 @@ class Boundary:
 
     @ti.func
     def density(self, x, h: ti.f32, rho0: ti.f32, n_planes: ti.i32, n_boxes: ti.i32):
-        """ρ_b(x) = ρ0 Σ_solids Φ(d, h) and ∇ρ_b (kg/m^3, kg/m^4)."""
+        """ρ_b(x) = ρ0 Σ_solids Φ(d, h) and ∇ρ_b (kg/m^3, kg/m^4), Φ of the cubic density kernel."""
         rho = 0.0
         grad = ti.Vector([0.0, 0.0, 0.0])
         for k in range(n_planes):
@@ -96,13 +96,13 @@ class Boundary:
             n = ti.Vector([pl[0], pl[1], pl[2]])
             d = n.dot(x) - pl[3]
             if d < h:
-                rho += rho0 * wall_fraction_ti(d, h)
-                grad += rho0 * wall_fraction_grad_ti(d, h) * n
+                rho += rho0 * cubic_wall_fraction_ti(d, h)
+                grad += rho0 * cubic_wall_fraction_grad_ti(d, h) * n
         for k in range(n_boxes):
             d, n = self._box_sdf(k, x)
             if d < h:
-                rho += rho0 * wall_fraction_ti(d, h)
-                grad += rho0 * wall_fraction_grad_ti(d, h) * n
+                rho += rho0 * cubic_wall_fraction_ti(d, h)
+                grad += rho0 * cubic_wall_fraction_grad_ti(d, h) * n
         return rho, grad
 
     @ti.func

@@ -1,8 +1,8 @@
 """Uniform-grid neighbour search with counting sort (spatial reordering) and neighbour lists.
 
 The cell size is the largest support radius present divided by ``reach`` (2 by default), so
-the (2 reach + 1)^3 cells around a particle hold every j with |x_i - x_j| < h_ij =
-(h_i + h_j)/2 <= h_max. Cells are linearised x-fastest, so the cells x-reach..x+reach of a row
+the (2 reach + 1)^3 cells around a particle hold every j within the pair reach max(h_ij, h_ji)
+<= h_max (kernels.pair_reach_ti). Cells are linearised x-fastest, so the cells x-reach..x+reach of a row
 are one contiguous range of the sorted arrays: a query scans (2 reach + 1)^2 ranges and skips
 the rows that lie beyond h_max.
 
@@ -16,6 +16,7 @@ import math
 import numpy as np
 import taichi as ti
 
+from .kernels import pair_reach_np, pair_reach_ti
 from .scan import SCAN_BLOCK, BlockScan
 
 
@@ -156,7 +157,8 @@ class NeighborGrid:
 
     # ------------------------------------------------------------------ neighbour lists
     def build(self, pos, h, n: int, active=None) -> int:
-        """Neighbour lists of sorted particles: all j != i with |x_ij| < (h_i + h_j)/2, for the
+        """Neighbour lists of sorted particles: all j != i with |x_ij| < max(h_ij, h_ji) (the pair
+        reach of kernels.py, h_i when equal), for the
         particles with ``active[i] != 0`` (an i32 field, default all; the others get an empty
         list but are still found as neighbours: Alg. 3's inactive particles).
 
@@ -196,7 +198,7 @@ class NeighborGrid:
                     for j in range(self.start[row - R], self.start[row + R + 1]):
                         if j != i:
                             d = p - pos[j]
-                            hij = 0.5 * (hi + h[j])
+                            hij = pair_reach_ti(hi, h[j])
                             if d.dot(d) < hij * hij:
                                 if cnt < K:
                                     self.nbr[i, cnt] = j
@@ -217,14 +219,14 @@ class NeighborGrid:
 
 
 def brute_force_neighbors(x: np.ndarray, h: np.ndarray) -> list[set[int]]:
-    """Reference: j != i with |x_i - x_j| < (h_i + h_j)/2, O(n^2) (tests only)."""
+    """Reference: j != i with |x_i - x_j| < max(h_ij, h_ji) (kernels.pair_reach_np), O(n^2) (tests only)."""
     x = np.asarray(x, dtype=np.float64)
     h = np.asarray(h, dtype=np.float64)
     out = []
     for i in range(len(x)):
         # the kernel works in float32: compare with the same precision
         d2f = np.sum((x.astype(np.float32) - x[i].astype(np.float32)) ** 2, axis=1, dtype=np.float32)
-        hijf = (np.float32(0.5) * (h.astype(np.float32) + np.float32(h[i])))
+        hijf = pair_reach_np(np.float32(h[i]), h.astype(np.float32))
         ok = d2f < hijf * hijf
         ok[i] = False
         out.append(set(np.nonzero(ok)[0].tolist()))

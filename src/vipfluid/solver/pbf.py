@@ -12,14 +12,19 @@ One substep (STYLE 5: the host step reads like the paper's Algorithm 1)::
     vorticity_and_xsph()           confinement + XSPH viscosity        (l. 22)
     x = x*                                                             (l. 23)
 
-Mixed masses: the constraint C_i = ρ_i/ρ0 - 1 with ρ_i = Σ_j m_j W(x_ij, h_ij) + ρ_b(x_i) is
-projected with inverse-mass weights (PBD), which gives
+Mixed masses: the constraint C_i = ρ_i/ρ0 - 1 - δ_i with ρ_i = Σ_j m_j W(x_ij, h_ij) + ρ_b(x_i)
+(W the cubic spline, h_ij = h_i^0.7 h_j^0.3: kernels.py) is projected with inverse-mass weights
+(PBD), each constraint with its own gradients ∇_j C_i = -m_j ∇W(x_ij, h_ij)/ρ0, which gives
 
     λ_i  = -C_i / ( (|Σ_j m_j ∇W_ij + ∇ρ_b|^2 / m_i + Σ_j m_j |∇W_ij|^2) / ρ0^2 + ε_i )
-    Δx_i = (1/ρ0) Σ_j [ (m_j/m_i) λ_i + λ_j + 2 m_j/(m_i+m_j) s_ij ] ∇W_ij + λ_i ∇ρ_b / (ρ0 m_i)
+    Δx_i = (1/ρ0) Σ_j [ (m_j/m_i) λ_i ∇W_ij + λ_j ∇W_ji' + 2 m_j/(m_i+m_j) s_ij ∇W^s_ij ]
+           + λ_i ∇ρ_b / (ρ0 m_i)
 
-which conserves linear momentum pairwise and reduces to the paper's form for equal masses
-(docs/decisions/pbf-mixed-mass.md). ``h_ij = (h_i + h_j)/2`` everywhere.
+(∇W_ji' = ∇_i W(x_ij, h_ji), ∇W^s the mean of both), which conserves linear momentum exactly and
+reduces to the paper's form for equal masses (docs/decisions/pbf-mixed-mass.md,
+docs/decisions/density-kernel.md). δ_i is the density offset of an adaptivity event
+(``rho_off``): right after a split or merge every particle reads the constraint it read before
+it, and δ_i decays over ``blend_time`` (docs/decisions/adaptivity-blending.md).
 """
 
 import time
@@ -31,7 +36,8 @@ import taichi as ti
 from ..config import SolverConfig
 from .boundary import Boundary
 from .grid import NeighborGrid, cell_size_for
-from .kernels import inv_pair_support, pair_terms_ti, poly6_np, poly6_ti, spiky_grad_np, spiky_grad_ti
+from .kernels import (CUBIC, cubic_np, density_pair_ih, density_terms_ti, inv_pair_support, pair_terms_ti,
+                      spiky_grad_np)
 from .particles import LevelTable, Particles
 
 RED_BLOCK = 1024
@@ -65,12 +71,12 @@ def rest_denominator(table: LevelTable, level: int = 0) -> float:
 
 
 def lattice_density(table: LevelTable, level: int = 0) -> float:
-    """Σ_j m W(x_ij, h) over a full rest lattice, self included (kg/m^3)."""
+    """Σ_j m W(x_ij, h) (the cubic density kernel) over a full rest lattice, self included (kg/m^3)."""
     dx = float(table.spacing(level)); h = float(table.support(level)); m = float(table.mass(level))
     k = int(np.ceil(h / dx)) + 1
     g = np.arange(-k, k + 1) * dx
     p = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
-    return float(m * poly6_np(np.linalg.norm(p, axis=1), h).sum())
+    return float(m * cubic_np(np.linalg.norm(p, axis=1), h).sum())
 
 
 @ti.data_oriented
@@ -96,6 +102,12 @@ class PBFSolver:
         self.lam = ti.field(ti.f32, c)
         self.rho = ti.field(ti.f32, c)
         self.err = ti.field(ti.f32, c)
+        # density offset δ_i of the last adaptivity event (relative to ρ0; decays, see module doc)
+        self.rho_off = ti.field(ti.f32, c)
+        self.blend_time = 0.1         # s: δ decays as exp(-t / blend_time)
+        # extra XSPH coefficient of particles just made by an event (decays like δ): their
+        # velocity blends into their neighbours' while they settle (Orthmann & Kolb 2012)
+        self.xsph_boost = ti.field(ti.f32, c)
         self.omega = ti.Vector.field(3, ti.f32, c)
         self.wabs = ti.field(ti.f32, c)             # |ω| of the last substep (moves with the sort)
         self.v2 = ti.Vector.field(3, ti.f32, c)
@@ -111,6 +123,7 @@ class PBFSolver:
         self._sxp = ti.Vector.field(3, ti.f32, c)
         self._sm = ti.field(ti.f32, c); self._sr = ti.field(ti.f32, c); self._sh = ti.field(ti.f32, c)
         self._sl = ti.field(ti.i32, c); self._sp = ti.field(ti.i32, c); self._sa = ti.field(ti.i32, c)
+        self._so = ti.field(ti.f32, c)
         nb = (c + RED_BLOCK - 1) // RED_BLOCK
         self._red_a = ti.field(ti.f32, nb); self._red_b = ti.field(ti.f32, nb)
         # sinks
@@ -157,7 +170,8 @@ class PBFSolver:
         if self.profile:
             ti.sync()
             self._t = time.perf_counter()
-        self._k_predict(n, dt, g[0], g[1], g[2], self.n_sinks)
+        decay = float(np.exp(-dt / self.blend_time)) if self.blend_time > 0 else 0.0
+        self._k_predict(n, dt, g[0], g[1], g[2], self.n_sinks, decay)
         n_alive = self.grid.sort(self.xp, self.alive, n, stable=self.stable_sort)
         for hook in self.reorder_hooks:   # per-particle state owned elsewhere moves with the sort
             hook(self.grid.order, n)
@@ -200,29 +214,75 @@ class PBFSolver:
         self._tick("velocity")
         return SubstepStats(dt, it, err_mean, err_max, max_nbr, removed)
 
-    def relax(self, iterations: int) -> float:
-        """Position-only density projection (PBD pre-stabilisation): resolve the overlaps that
-        split and merge leave without turning the correction into velocity, which would fling
-        particles (docs/decisions/adaptivity-relaxation.md). Stops once no particle is compressed
-        by more than 10 x density_tolerance. Returns the mean compression left."""
+    def measure_density(self, project: bool = True) -> None:
+        """Sort, neighbour lists and one density pass at the current positions (x* = x), every
+        particle solved: fills ``rho`` (and the lists) for the particles in their new order.
+        With ``project``, particles inside a solid (split children) are moved out first, at no
+        cost in velocity. Velocities are untouched."""
         p = self.p
         n = p.n
-        if n == 0 or iterations <= 0:
-            return 0.0
-        self.set_active(None)                                  # relaxation moves every particle
-        self._k_predict(n, 0.0, 0.0, 0.0, 0.0, 0)            # x* = x, v unchanged, no sinks
-        # split children can land inside a solid: move them out here, where it costs no velocity
-        self._k_project(n, self.b.n_planes, self.b.n_boxes)
+        if n == 0:
+            return
+        self.set_active(None)
+        self._k_predict(n, 0.0, 0.0, 0.0, 0.0, 0, 1.0)       # x* = x, v unchanged, no sinks
+        if project:
+            self._k_project(n, self.b.n_planes, self.b.n_boxes)
         self.grid.sort(self.xp, self.alive, n, stable=self.stable_sort)
         for hook in self.reorder_hooks:
             hook(self.grid.order, n)
         self._k_gather(n)
         self._k_scatter_back(n)
         self.grid.build(self.xp, p.h, n)
+        self._k_lambda(n, self.table.rest_density, self.s_ref0, self.h0, self.cfg.relaxation, self.b.n_planes,
+                       self.b.n_boxes)
+        self._k_commit_positions(n)
+
+    def capture_reference(self, ref) -> None:
+        """ref_i = ρ_i/ρ0 - 1 - δ_i: the constraint each particle reads now (before an event;
+        ``ref`` is an f32 field that follows the particles through split and merge)."""
+        self._k_blend(self.p.n, 1.0 / self.table.rest_density, ref, 0)
+
+    def blend_from_reference(self, ref) -> None:
+        """δ_i = ρ_i/ρ0 - 1 - ref_i after an event, so that every particle reads the constraint
+        it read before; δ then decays over ``blend_time`` (module doc)."""
+        self._k_blend(self.p.n, 1.0 / self.table.rest_density, ref, 1)
+
+    @ti.kernel
+    def _k_blend(self, n: ti.i32, inv_rho0: ti.f32, ref: ti.template(), to_offset: ti.i32):
+        for i in range(n):
+            c = self.rho[i] * inv_rho0 - 1.0
+            if to_offset != 0:
+                self.rho_off[i] = c - ref[i]
+            else:
+                ref[i] = c - self.rho_off[i]
+
+    def boost_new(self, since_change, value: float) -> None:
+        """Raise the XSPH coefficient of the particles made this frame (``since_change == 0``)."""
+        self._k_boost(self.p.n, since_change, value)
+
+    @ti.kernel
+    def _k_boost(self, n: ti.i32, since_change: ti.template(), value: ti.f32):
+        for i in range(n):
+            if since_change[i] == 0:
+                self.xsph_boost[i] = value
+
+    def relax(self, iterations: int) -> float:
+        """Position-only density projection (PBD pre-stabilisation): resolve the overlaps that
+        split and merge leave without turning the correction into velocity, which would fling
+        particles (docs/decisions/adaptivity-relaxation.md; ``AdaptivityConfig.paper()`` runs,
+        and checkpoint conversion). Stops once no particle is compressed by more than
+        10 x density_tolerance. Returns the mean compression left."""
+        p = self.p
+        n = p.n
+        if n == 0 or iterations <= 0:
+            return 0.0
+        self.measure_density()
+        self._k_predict(n, 0.0, 0.0, 0.0, 0.0, 0, 1.0)       # x* = x again
         rho0 = self.table.rest_density
         err = 0.0
-        for _ in range(iterations):
-            self._k_lambda(n, rho0, self.s_ref0, self.h0, self.cfg.relaxation, self.b.n_planes, self.b.n_boxes)
+        for it in range(iterations):
+            if it > 0:
+                self._k_lambda(n, rho0, self.s_ref0, self.h0, self.cfg.relaxation, self.b.n_planes, self.b.n_boxes)
             err, err_max = self._reduce_err(n, n)
             # the overlaps are local: judge them by the largest compression, not the mean
             if err_max <= 10 * self.cfg.density_tolerance:
@@ -301,9 +361,12 @@ class PBFSolver:
         return self.p.r[i] * 1e-3 * (0.5 + 0.5 * u)
 
     @ti.kernel
-    def _k_predict(self, n: ti.i32, dt: ti.f32, gx: ti.f32, gy: ti.f32, gz: ti.f32, n_sinks: ti.i32):
+    def _k_predict(self, n: ti.i32, dt: ti.f32, gx: ti.f32, gy: ti.f32, gz: ti.f32, n_sinks: ti.i32,
+                   decay: ti.f32):
         g = ti.Vector([gx, gy, gz])
         for i in range(n):
+            self.rho_off[i] *= decay
+            self.xsph_boost[i] *= decay
             x = self.p.x[i]
             alive = 1
             for k in range(n_sinks):
@@ -321,6 +384,7 @@ class PBFSolver:
             self._sx[i] = self.p.x[o]; self._sv[i] = self.p.v[o]; self._sxp[i] = self.xp[o]
             self._sm[i] = self.p.m[o]; self._sr[i] = self.p.r[o]; self._sh[i] = self.p.h[o]
             self._sl[i] = self.p.level[o]; self._sp[i] = self.p.pid[o]; self._sa[i] = self.active[o]
+            self._so[i] = self.rho_off[o]
             self.lam[i] = self.wabs[o]  # λ is free until the first λ pass: use it as scratch
 
     @ti.kernel
@@ -329,6 +393,7 @@ class PBFSolver:
             self.p.x[i] = self._sx[i]; self.p.v[i] = self._sv[i]; self.xp[i] = self._sxp[i]
             self.p.m[i] = self._sm[i]; self.p.r[i] = self._sr[i]; self.p.h[i] = self._sh[i]
             self.p.level[i] = self._sl[i]; self.p.pid[i] = self._sp[i]; self.active[i] = self._sa[i]
+            self.rho_off[i] = self._so[i]
             self.wabs[i] = self.lam[i]
 
     @ti.kernel
@@ -345,16 +410,16 @@ class PBFSolver:
             hi = self.p.h[i]
             ihi = 1.0 / hi
             mi = self.p.m[i]
-            rho = mi * poly6_ti(0.0, hi)
+            rho = mi * CUBIC * ihi * ihi * ihi
             gi = ti.Vector([0.0, 0.0, 0.0])
             ss = 0.0
             for k in range(self.grid.n_nbr[i]):
                 j = self.grid.nbr[i, k]
                 d = xi - self.xp[j]
                 r2 = d.dot(d)
-                ih = inv_pair_support(hi, ihi, self.p.h[j])
+                ih = density_pair_ih(hi, ihi, self.p.h[j])
                 mj = self.p.m[j]
-                w, gw, _s = pair_terms_ti(d, r2, ih)
+                w, gw = density_terms_ti(d, r2, ih)
                 rho += mj * w
                 gi += mj * gw
                 ss += mj * gw.dot(gw)
@@ -362,7 +427,7 @@ class PBFSolver:
             rho += rb
             gi += gb
             self.rho[i] = rho
-            c = ti.max(rho * inv_rho0 - 1.0, 0.0)   # compression only (PITFALLS)
+            c = ti.max(rho * inv_rho0 - 1.0 - self.rho_off[i], 0.0)   # compression only (PITFALLS)
             self.err[i] = c
             q = h0 / hi
             eps = relax * s_ref0 * q * q * q * q * q
@@ -388,9 +453,19 @@ class PBFSolver:
                 j = self.grid.nbr[i, k]
                 d = xi - self.xp[j]
                 r2 = d.dot(d)
-                ih = inv_pair_support(hi, ihi, self.p.h[j])
+                hj = self.p.h[j]
                 mj = self.p.m[j]
-                _w, gw, sq = pair_terms_ti(d, r2, ih)
+                ih = density_pair_ih(hi, ihi, hj)
+                _w, gw = density_terms_ti(d, r2, ih)     # ∇_i W(x_ij, h_ij): constraint i
+                gj = gw                                 # ∇_i W(x_ij, h_ji): constraint j
+                gs = gw                                 # symmetric pair gradient for s_corr
+                ihs = ihi
+                if hj != hi:
+                    ihj = 1.0 / hj
+                    _wj, gj = density_terms_ti(d, r2, density_pair_ih(hj, ihj, hi))
+                    gs = 0.5 * (gw + gj)
+                    ihs = inv_pair_support(hi, ihi, hj)
+                sq = ti.max(1.0 - r2 * ihs * ihs, 0.0)
                 corr = 0.0
                 if k_corr > 0.0:
                     # s_corr = -k (W(r)/W(Δq h))^n, in units of the λ of a unit compression
@@ -399,15 +474,14 @@ class PBFSolver:
                     wn = 1.0
                     for _ in ti.static(range(self._scorr_n)):
                         wn *= w3
-                    s = 1.0 / (ih * h0)
+                    s = 1.0 / (ihs * h0)
                     corr = -k_corr * wn * (s * s * s * s * s)
                 mr = 1.0
                 sym = 1.0
                 if mj != mi:  # mixed levels; equal masses need no division
                     mr = mj / mi
                     sym = 2.0 * mr / (1.0 + mr)
-                coef = mr * li + self.lam[j] + sym * corr
-                acc += coef * gw
+                acc += (mr * li) * gw + self.lam[j] * gj + (sym * corr) * gs
             acc *= inv_rho0
             rb, gb = self.b.density(xi, hi, rho0, n_planes, n_boxes)
             acc += li * gb * (inv_rho0 / mi)
@@ -437,6 +511,7 @@ class PBFSolver:
                 continue
             vi = self.p.v[i]; xi = self.xp[i]; hi = self.p.h[i]; ihi = 1.0 / hi
             wprev = self.wabs[i]
+            bi = self.xsph_boost[i]
             w = ti.Vector([0.0, 0.0, 0.0])
             eta = ti.Vector([0.0, 0.0, 0.0])
             visc = ti.Vector([0.0, 0.0, 0.0])
@@ -447,8 +522,8 @@ class PBFSolver:
                 mj = self.p.m[j]
                 wk, gw, _s = pair_terms_ti(d, r2, inv_pair_support(hi, ihi, self.p.h[j]))
                 vij = self.p.v[j] - vi
-                # XSPH, symmetric weights m_j/ρ0 so that Σ m_i Δv_i = 0
-                visc += (mj / rho0) * wk * vij
+                # XSPH, symmetric weights c_ij m_j/ρ0 so that Σ m_i Δv_i = 0
+                visc += (c_xsph + 0.5 * (bi + self.xsph_boost[j])) * (mj / rho0) * wk * vij
                 vol = mj / self.rho[j]
                 w += vol * vij.cross(gw)
                 eta += vol * (self.wabs[j] - wprev) * gw
@@ -457,7 +532,7 @@ class PBFSolver:
             en = eta.norm()
             if eps_v > 0.0 and en > 1e-9:
                 f = eps_v * (eta / en).cross(w)   # vorticity confinement, ε (N × ω)
-            vnew = vi + dt * f + c_xsph * visc
+            vnew = vi + dt * f + visc
             if k_wall > 0.0:
                 vnew = self.b.friction(xi, vnew, hi, k_wall * dt, ti.Vector([gx, gy, gz]), n_planes, n_boxes)
             self.v2[i] = vnew
