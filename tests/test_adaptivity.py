@@ -20,7 +20,7 @@ def _setup(x, v, level, capacity=None, n_levels=4, **cfg):
     t = _table(n_levels)
     p = Particles(capacity or max(8 * len(x), 8))
     p.set(np.asarray(x, float), np.asarray(v, float), level, t)
-    return p, t, Adaptivity(p, t, AdaptivityConfig(**cfg))
+    return p, t, Adaptivity(p, t, AdaptivityConfig.paper(**cfg))   # Alg. 1-2 mechanics as printed
 
 
 def _parents(rng, count, spacing=0.2):

@@ -71,6 +71,9 @@ class Simulation:
     arch: Taichi backend (cpu | cuda | vulkan | auto), initialised on first use.
     solver: overrides of :class:`vipfluid.config.SolverConfig` fields.
     capacity: at least this many particle slots (e.g. to load another method's state).
+    adaptivity: settings of :class:`vipfluid.adaptivity.AdaptivityConfig` (split/merge, churn
+        limits, blending; adaptive methods), plus ``level_hysteresis`` (levels of margin before a
+        vip particle coarsens, docs/decisions/adaptivity-hysteresis.md).
     temporal: settings of :class:`vipfluid.temporal.TemporalConfig` (the frame clock and the
         PTPE window are kept for every method; the acceleration acts in ``vip-tsp`` only).
     """
@@ -79,7 +82,7 @@ class Simulation:
                  seed: int = 0, arch: str = "cpu", solver: dict | None = None, gaze: str = "center",
                  saliency: dict | None = None, view_size: tuple[int, int] = (640, 360),
                  fovea_deg: float = 7.5, band_deg: float = 5.0, temporal: dict | None = None,
-                 capacity: int | None = None):
+                 capacity: int | None = None, adaptivity: dict | None = None):
         self.scene = scene if isinstance(scene, Scene) else load_scene(scene)
         self.method = get_method(method)
         self.n_star = int(n_star if n_star is not None else self.scene.defaults.n_star)
@@ -95,7 +98,11 @@ class Simulation:
         if not (0 < fovea_deg < 90 and 0 <= band_deg < 90):
             raise ConfigError(f"fovea_deg/band_deg: expected 0 < fovea < 90 and 0 <= band < 90 degrees, got {fovea_deg}, {band_deg}")
         self.fovea_deg, self.band_deg = float(fovea_deg), float(band_deg)
-        self.level_hysteresis = 0.5   # levels of margin before a vip particle coarsens
+        ad_cfg = dict(adaptivity or {})
+        self.level_hysteresis = float(ad_cfg.pop("level_hysteresis", 0.5))
+        if not 0.0 <= self.level_hysteresis <= 4.0:
+            raise ConfigError(f"adaptivity.level_hysteresis: expected 0 <= value <= 4 levels, got {self.level_hysteresis}")
+        self._adapt_overrides = ad_cfg
         from .temporal import TemporalConfig
         from .temporal.controller import FrameClock
         self.temporal_cfg = TemporalConfig.from_dict({**self.scene.temporal, **(temporal or {})})
@@ -180,8 +187,15 @@ class Simulation:
         lo, hi = sc.domain.min, sc.domain.max
         self.saliency = SaliencyModel(validate(SaliencyConfig, {"n_levels": N, **saliency_cfg}, "saliency"),
                                       self.capacity, lo, hi, self.table)
-        self.adapt = Adaptivity(self.particles, self.table, AdaptivityConfig(seed=self.seed), self.capacity,
-                                domain=(lo, hi))
+        self.adapt = Adaptivity(self.particles, self.table,
+                                validate(AdaptivityConfig, {"seed": self.seed, **self._adapt_overrides}, "adaptivity"),
+                                self.capacity, domain=(lo, hi), boundary=self.boundary)
+        self.solver.blend_time = self.adapt.cfg.blend_time
+        # solver state that belongs to the particles: |ω| (vorticity confinement's lagged N)
+        # and the blending offset move with them through split, merge and compaction
+        self.adapt.follow(self.solver.wabs)
+        self.adapt.follow(self.solver.rho_off)
+        self.adapt.follow(self.solver.xsph_boost)
         self.solver.reorder_hooks.append(self.adapt.reorder)
         self._target = ti.field(ti.i32, self.capacity)
         if self.method.temporal:
@@ -207,18 +221,30 @@ class Simulation:
             T[name] = (now - t) * 1e3
             t = now
 
+        blend = self.adapt.cfg.blend_time > 0
+        # fresh order, neighbour lists and densities: the churn gate's neighbours, f_T (Eq. 6)
+        # and, with blending, the constraint every particle reads before the events
+        self.solver.measure_density()
+        if blend:
+            self.solver.capture_reference(self.adapt.ref)
+        lap("density")
         gs = self.gaze.sample(self.time, self.camera)
         self._targets(gs, hysteresis=True, lap=lap)
         out = dict(self.last_targets)
         lap("target")
-        st = self.adapt.update(self._target, n)
+        st = self.adapt.update(self._target, n, neighbors=self.solver.grid)
         lap("split_merge")
         per = list(st["particles_per_level"])
         present = [l for l, c in enumerate(per) if c > 0] or [0]
         self.solver.set_level_range(min(present), max(present))
         self.saliency.set_level_range(min(present), max(present))
         if st["splits"] or st["merges"]:
-            out["relax_error"] = self.solver.relax(self.cfg.relax_iterations)
+            if blend:   # events neutral: each particle reads its old constraint (pbf.py, δ)
+                self.solver.measure_density()
+                self.solver.blend_from_reference(self.adapt.ref)
+                self.solver.boost_new(self.adapt.since_change, self.adapt.cfg.blend_xsph)
+            else:       # Alg. 1-2 as printed: position-only relaxation
+                out["relax_error"] = self.solver.relax(self.cfg.relax_iterations)
         lap("relax")
         self.adapt_timings = T
         out.update(splits=st["splits"], merges=st["merges"], per_level=per,
@@ -426,6 +452,8 @@ class Simulation:
             "capacity": self.capacity,
             "gaze": self.gaze_spec if self.method.adaptive else None,
             "saliency": self.saliency.cfg.model_dump(mode="json") if self.saliency else None,
+            "adaptivity": ({**self.adapt.cfg.model_dump(mode="json"), "level_hysteresis": self.level_hysteresis}
+                           if self.adapt else None),
             "fovea_deg": self.fovea_deg if self.method.policy == "fovfluid" else None,
             "band_deg": self.band_deg if self.method.policy == "fovfluid" else None,
             "temporal": self.temporal_cfg.model_dump(mode="json"),

@@ -21,11 +21,49 @@ class AdaptivityConfig(BaseModel):
     """Off switch of Alg. 2."""
     seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
     """Seeds the per-particle hash that picks the split diagonals (same seed, same bits)."""
-    max_split_levels: Annotated[int, Field(ge=1, le=3)] = 3
-    """Most levels one particle descends in one frame; more continue next frame. Above 3 the
-    per-depth diagonals must repeat and children overlap (docs/decisions/adaptivity-split-geometry.md)."""
+    max_split_levels: Annotated[int, Field(ge=1, le=3)] = 1
+    """Most levels one particle descends in one event; more continue at later events. Alg. 1
+    allows up to 3 at once (``paper()``); one level per event keeps neighbours within one level
+    (docs/decisions/adaptivity-churn.md). Above 3 the per-depth diagonals must repeat and
+    children overlap (docs/decisions/adaptivity-split-geometry.md)."""
     merge_guard_frames: Annotated[int, Field(ge=0, le=1000)] = 3
     """Alg. 2 l. 7-8: a particle split within this many frames does not merge (oscillation)."""
+    persist_refine: Annotated[int, Field(ge=0, le=1000)] = 2
+    """A particle splits only once its target has been finer than its level for this many
+    consecutive frames (0 = at once, as in Alg. 1)."""
+    persist_coarsen: Annotated[int, Field(ge=0, le=1000)] = 30
+    """A particle merges only once its target has been coarser for this many consecutive frames."""
+    change_guard_frames: Annotated[int, Field(ge=0, le=1000)] = 30
+    """Material whose level changed within this many frames does not change it back (no merge
+    within this many frames of a split, no split within this many of a merge; 0 = off)."""
+    cascade_guard_frames: Annotated[int, Field(ge=0, le=1000)] = 1
+    """Frames between two changes the same way (a particle refining 3 -> 2 -> 1 -> 0 towards its
+    target takes one level per event, at most one every this many frames)."""
+    level_gap: Annotated[int, Field(ge=0, le=8)] = 1
+    """Largest level difference allowed between neighbours: a split or merge that would make it
+    larger waits (0 = off). Uses the solver's neighbour lists."""
+    alternate: bool = True
+    """Split on even frames, merge on odd ones (so a split and a merge side by side cannot open
+    a gap of two levels in one frame)."""
+    fit_split: bool = True
+    """A one-level split takes, of the 4 body diagonals, the one whose children read the
+    density closest to the parent's (needs the solver's neighbour lists; ties: the random one)."""
+    blend_time: Annotated[float, Field(ge=0, le=10)] = 0.1
+    """Seconds over which the density offset of an event decays (exp(-t/blend_time)); right
+    after the event every particle reads the constraint it read before (0 = no blending)."""
+
+    blend_xsph: Annotated[float, Field(ge=0, le=1)] = 0.6
+    """Extra XSPH coefficient of a particle made by an event, decaying over ``blend_time``:
+    its velocity blends into its neighbours' while the offset relaxes (momentum exact)."""
+
+    @classmethod
+    def paper(cls, **kw) -> "AdaptivityConfig":
+        """Alg. 1-2 as printed: immediate, up to 3 levels a split, no churn limits, no blending."""
+        base = dict(max_split_levels=3, persist_refine=0, persist_coarsen=0, change_guard_frames=0,
+                    cascade_guard_frames=0, level_gap=0, fit_split=False,
+                    alternate=False, blend_time=0.0, blend_xsph=0.0)
+        base.update(kw)
+        return cls(**base)
     merge_rounds: Annotated[int, Field(ge=1, le=16)] = 4
     """Rounds of mutual-nearest-neighbour matching per frame (more rounds, fuller matching)."""
     overlap: Literal["support", "radius"] = "radius"

@@ -2,10 +2,17 @@
 
 One frame (``Adaptivity.update``), the host step::
 
-    begin()      history follows the particles (pid check), frames-since-split += 1
+    begin()      history follows the particles (pid check), frames-since-split/-change += 1
+    gate()       churn limits: persistence, change guard, one level per event, neighbour gap
     split()      Alg. 1: k = level - target levels finer -> 2^k children, appended after n
     merge()      Alg. 2: same-level pairs -> one particle a level coarser, with rollback
     compact()    drop the merged-away slots, stable (same order on every run)
+
+The gate is where we depart from Alg. 1-2 (docs/decisions/adaptivity-churn.md): a level changes
+only after its target has pointed the same way for ``persist_*`` frames, not again within
+``change_guard_frames``, one level per event, splits and merges on alternate frames, and never
+so that two neighbours end up more than ``level_gap`` levels apart. ``AdaptivityConfig.paper()``
+switches all of it off.
 
 Levels follow Eq. 10 through :class:`LevelTable`: level 0 is the finest, r_l = 2^(l/3) r*,
 m_l = 2^l m*, h_l = support_factor r_l. Every particle written here takes m, r, h from the
@@ -24,6 +31,7 @@ import numpy as np
 import taichi as ti
 
 from ..solver.grid import NeighborGrid, cell_size_for
+from ..solver.kernels import CUBIC, density_pair_ih, density_terms_ti
 from ..solver.particles import LevelTable, Particles
 from .config import AdaptivityConfig
 from ..solver.scan import BlockScan
@@ -74,10 +82,12 @@ class Adaptivity:
         domain: (lo, hi) corners (m) of the merge search grid; default the particles' bounding
             box at the first merge, padded by the coarsest support radius (particles outside
             still work: the grid clamps them into its border cells).
+        boundary: the solids (:class:`vipfluid.solver.boundary.Boundary`), so that the split fit
+            counts the density they add and does not put children into a wall.
     """
 
     def __init__(self, particles: Particles, table: LevelTable, config: AdaptivityConfig | None = None,
-                 capacity: int | None = None, domain=None):
+                 capacity: int | None = None, domain=None, boundary=None):
         self.p = particles
         self.table = table
         self.cfg = config if config is not None else AdaptivityConfig()
@@ -101,6 +111,15 @@ class Adaptivity:
         # a per-particle scalar that follows the particles through split (children inherit),
         # merge (the larger of the two), compaction and reorders: vip-tsp's saliency s (Eq. 12)
         self.carry = ti.field(ti.f32, c)
+        # churn state: frames since the level last changed (split or merge), and the signed count
+        # of consecutive frames the target pointed finer (< 0) or coarser (> 0)
+        self.since_change = ti.field(ti.i32, c)
+        self.since_change.fill(SINCE_MAX)
+        self.persist = ti.field(ti.i32, c)
+        self.last_dir = ti.field(ti.i32, c)      # -1 last change was a split, +1 a merge, 0 none
+        # the constraint C = ρ/ρ0 - 1 - δ each particle read before this frame's events: children
+        # inherit it, a merged particle takes the mean (the solver's blending, pbf.py)
+        self.ref = ti.field(ti.f32, c)
         # per-frame scratch
         self.tgt = ti.field(ti.i32, c)           # clamped target level
         self.ksplit = ti.field(ti.i32, c)        # levels this particle descends this frame
@@ -117,14 +136,32 @@ class Adaptivity:
         self._sm = ti.field(ti.f32, c); self._sr = ti.field(ti.f32, c); self._sh = ti.field(ti.f32, c)
         self._sl = ti.field(ti.i32, c); self._sp = ti.field(ti.i32, c)
         self._ss = ti.field(ti.i32, c); self._shp = ti.field(ti.i32, c); self._sc = ti.field(ti.f32, c)
+        self._sch = ti.field(ti.i32, c); self._spe = ti.field(ti.i32, c); self._sre = ti.field(ti.f32, c)
+        self._sld = ti.field(ti.i32, c)
         self._domain = domain
+        self.boundary = boundary  # solver.boundary.Boundary: the solids' density in the split fit
+        self._has_boundary = boundary is not None
         self.grid = None  # NeighborGrid, made at the first merge
+        # per-particle f32 fields owned elsewhere (e.g. the solver's |ω|) that follow the
+        # particles through split (children inherit), merge (mass-weighted mean) and compaction
+        self.followers: list = []
+        self._follow_s: list = []
+
+    def follow(self, field) -> None:
+        """Carry ``field`` (f32, capacity-sized) through split, merge and compaction. Call before
+        the first update: the kernels are compiled with the list as it is then."""
+        if self.frame > 0:
+            raise RuntimeError("Adaptivity.follow: register fields before the first update")
+        self.followers.append(field)
+        self._follow_s.append(ti.field(ti.f32, self.p.capacity))
 
     # ================================================================== public
     @property
     def history_fields(self) -> dict:
         """Fields index-aligned with the particles that a spatial reorder must permute."""
-        return {"since_split": self.since_split, "hist_pid": self.hist_pid, "carry": self.carry}
+        return {"since_split": self.since_split, "hist_pid": self.hist_pid, "carry": self.carry,
+                "since_change": self.since_change, "persist": self.persist, "ref": self.ref,
+                "last_dir": self.last_dir}
 
     def reorder(self, order, n: int) -> None:
         """Permute the history like the particles: new slot i takes old slot ``order[i]``.
@@ -138,16 +175,21 @@ class Adaptivity:
     def reset_history(self) -> None:
         """Forget all split history (e.g. after ``Particles.set`` replaced the particles)."""
         self.since_split.fill(SINCE_MAX)
+        self.since_change.fill(SINCE_MAX)
+        self.persist.fill(0)
+        self.last_dir.fill(0)
         self.hist_pid.fill(-1)
         self._n_known = 0
 
-    def update(self, target_level, n: int | None = None) -> dict:
+    def update(self, target_level, n: int | None = None, neighbors=None) -> dict:
         """One frame of Alg. 1 then Alg. 2 towards ``target_level``; returns statistics.
 
         Args:
             target_level: i32 Taichi field or array, shape (>= n,): target level per particle
                 (Eq. 9), clamped to [0, n_levels - 1].
             n: live count (default ``particles.n``).
+            neighbors: a :class:`NeighborGrid` whose lists (``nbr``, ``n_nbr``) are valid for the
+                current particle order; needed for ``level_gap`` (ignored without it).
 
         Returns a dict: frame, n_before, n_after, splits (parents split), split_children
         (particles added by splits), capacity_refusals (parents not split), merges (pairs
@@ -164,9 +206,17 @@ class Adaptivity:
         self._begin(n)
         self._load_target(target_level, n)
         n_before = n
-        if self.cfg.split and self.n_levels > 1:
-            n = self._split(n)
-        if self.cfg.merge and self.n_levels > 1:
+        cfg = self.cfg
+        do_split = cfg.split and (not cfg.alternate or self.frame % 2 == 0)
+        do_merge = cfg.merge and (not cfg.alternate or self.frame % 2 == 1)
+        gap = cfg.level_gap if neighbors is not None else 0
+        nb = neighbors if neighbors is not None else self._no_nbr()
+        self._k_gate(n, cfg.persist_refine, cfg.persist_coarsen, cfg.change_guard_frames, cfg.cascade_guard_frames,
+                     gap, int(do_split),
+                     int(do_merge), cfg.max_split_levels, nb.nbr, nb.n_nbr)
+        if do_split and self.n_levels > 1:
+            n = self._split(n, nb, int(neighbors is not None))
+        if do_merge and self.n_levels > 1:
             n = self._merge(n)
         p.n = n
         self._n_known = n
@@ -190,6 +240,17 @@ class Adaptivity:
             "time_ms": (time.perf_counter() - t0) * 1e3,
         }
 
+    def _no_nbr(self):
+        """A stand-in neighbour list (empty) for frames without one (``level_gap`` off)."""
+        if getattr(self, "_nbr0", None) is None:
+            class _Empty:
+                pass
+            e = _Empty()
+            e.nbr = ti.field(ti.i32, (1, 1))
+            e.n_nbr = ti.field(ti.i32, 1)
+            self._nbr0 = e
+        return self._nbr0
+
     # ================================================================== host steps
     def _begin(self, n: int) -> None:
         # the history belongs to pids: a slot whose pid changed (reorder not carried, emitter,
@@ -203,28 +264,27 @@ class Adaptivity:
         """Host fallback: look each live pid up among the last known (pid, since_split) pairs."""
         pid = self.p.pid.to_numpy()
         hp = self.hist_pid.to_numpy()
-        ss = self.since_split.to_numpy()
-        cy = self.carry.to_numpy()
         k = self._n_known
-        known_pid, known_ss, known_cy = hp[:k], ss[:k], cy[:k]
+        known_pid = hp[:k]
         ok = known_pid >= 0
-        known_pid, known_ss, known_cy = known_pid[ok], known_ss[ok], known_cy[ok]
-        srt = np.argsort(known_pid, kind="stable")
-        known_pid, known_ss, known_cy = known_pid[srt], known_ss[srt], known_cy[srt]
+        srt = np.argsort(known_pid[ok], kind="stable")
+        known_pid = known_pid[ok][srt]
         want = pid[:n]
-        new_ss = np.full(n, SINCE_MAX, np.int32)
-        new_cy = np.zeros(n, np.float32)
-        if len(known_pid):
-            pos = np.minimum(np.searchsorted(known_pid, want), len(known_pid) - 1)
-            hit = known_pid[pos] == want
-            new_ss[hit] = known_ss[pos[hit]]
-            new_cy[hit] = known_cy[pos[hit]]
+        pos = np.minimum(np.searchsorted(known_pid, want), max(len(known_pid) - 1, 0))
+        hit = known_pid[pos] == want if len(known_pid) else np.zeros(n, bool)
+        # every carried field by pid; new pids get "never changed" and zeros
+        fresh = {"since_split": SINCE_MAX, "since_change": SINCE_MAX, "carry": 0, "persist": 0, "ref": 0,
+                 "last_dir": 0}
+        for name, fill in fresh.items():
+            f = getattr(self, name)
+            a = f.to_numpy()
+            known = a[:k][ok][srt]
+            new = np.full(n, fill, a.dtype)
+            new[hit] = known[pos[hit]]
+            a[:n] = new
+            f.from_numpy(a)
         hp[:n] = want
-        ss[:n] = new_ss
-        cy[:n] = new_cy
         self.hist_pid.from_numpy(hp)
-        self.since_split.from_numpy(ss)
-        self.carry.from_numpy(cy)
         if not self._warned_remap and self._n_known > 0:
             log.debug("adaptivity: particle order changed without reorder(); split history remapped by pid")
             self._warned_remap = True
@@ -242,7 +302,7 @@ class Adaptivity:
             target_level = self._tgt_stage
         self._k_load_target(self.n_levels - 1, target_level, n)
 
-    def _split(self, n: int) -> int:
+    def _split(self, n: int, nb, use_nbr: int) -> int:
         """Alg. 1: every particle with target < level splits into 2^k children (k <= max_split_levels)."""
         p = self.p
         self._k_split_count(self.cfg.max_split_levels, n)
@@ -250,7 +310,8 @@ class Adaptivity:
         if want == 0:
             return n
         free = self.capacity - n
-        self._k_split_apply(n, free, p.next_pid, self.frame, self.cfg.seed)
+        self._k_split_apply(n, free, p.next_pid, self.frame, self.cfg.seed, nb.nbr, nb.n_nbr,
+                            use_nbr * int(self.cfg.fit_split), 1.0 / self.table.rest_density)
         added = int(self._ctr[C_CHILDREN])
         refused = int(self._ctr[C_REFUSED])
         if refused and not self._warned_capacity:
@@ -317,6 +378,9 @@ class Adaptivity:
             s = self.since_split[i]
             if s < SINCE_MAX:
                 self.since_split[i] = s + 1
+            c = self.since_change[i]
+            if c < SINCE_MAX:
+                self.since_change[i] = c + 1
 
     @ti.kernel
     def _k_reorder(self, order: ti.template(), n: ti.i32):
@@ -325,15 +389,66 @@ class Adaptivity:
             self._ss[i] = self.since_split[o]
             self._shp[i] = self.hist_pid[o]
             self._sc[i] = self.carry[o]
+            self._sch[i] = self.since_change[o]; self._spe[i] = self.persist[o]; self._sre[i] = self.ref[o]
+            self._sld[i] = self.last_dir[o]
         for i in range(n):
             self.since_split[i] = self._ss[i]
             self.hist_pid[i] = self._shp[i]
             self.carry[i] = self._sc[i]
+            self.since_change[i] = self._sch[i]; self.persist[i] = self._spe[i]; self.ref[i] = self._sre[i]
+            self.last_dir[i] = self._sld[i]
 
     @ti.kernel
     def _k_load_target(self, lmax: ti.i32, target_in: ti.template(), n: ti.i32):
         for i in range(n):
             self.tgt[i] = ti.min(ti.max(target_in[i], 0), lmax)
+
+    @ti.kernel
+    def _k_gate(self, n: ti.i32, p_ref: ti.i32, p_coarse: ti.i32, guard: ti.i32, cascade: ti.i32, gap: ti.i32,
+                split_ok: ti.i32, merge_ok: ti.i32, kmax: ti.i32, nbr: ti.template(), n_nbr: ti.template()):
+        """Churn limits (module doc): leave in ``tgt`` the level each particle may reach this frame."""
+        for i in range(n):
+            L = self.p.level[i]
+            t = self.tgt[i]
+            ps = self.persist[i]
+            if t < L:
+                ps = ti.max(ti.min(ps, 0) - 1, -SINCE_MAX)
+            elif t > L:
+                ps = ti.min(ti.max(ps, 0) + 1, SINCE_MAX)
+            else:
+                ps = 0
+            self.persist[i] = ps
+            out = L
+            sc = self.since_change[i]
+            ld = self.last_dir[i]
+            # a reversal (merge after split, split after merge) waits `guard` frames, a second
+            # step the same way (a cascade towards the target) `cascade` frames
+            if t < L and split_ok != 0 and -ps >= p_ref:
+                wait = cascade
+                if ld > 0:
+                    wait = guard
+                if sc > wait:
+                    out = ti.max(t, L - kmax)
+            if t > L and merge_ok != 0 and ps >= p_coarse:
+                wait = cascade
+                if ld < 0:
+                    wait = guard
+                if sc > wait:
+                    out = L + 1
+            if gap > 0 and out != L:
+                lmin = L
+                lmax = L
+                for k in range(n_nbr[i]):
+                    lj = self.p.level[nbr[i, k]]
+                    lmin = ti.min(lmin, lj)
+                    lmax = ti.max(lmax, lj)
+                if out < L:
+                    out = ti.max(out, lmax - gap)      # the children stay within gap of every neighbour
+                    if out > L:
+                        out = L
+                elif out - lmin > gap:
+                    out = L
+            self.tgt[i] = out
 
     # ================================================================== kernels: Alg. 1 split
     @ti.kernel
@@ -345,7 +460,8 @@ class Adaptivity:
             self.scan.count[i] = (1 << k) - 1   # slots needed beyond the parent's own
 
     @ti.kernel
-    def _k_split_apply(self, n: ti.i32, free: ti.i32, pid0: ti.i32, frame: ti.i32, seed: ti.i32):
+    def _k_split_apply(self, n: ti.i32, free: ti.i32, pid0: ti.i32, frame: ti.i32, seed: ti.i32,
+                       nbr: ti.template(), n_nbr: ti.template(), fit: ti.i32, inv_rho0: ti.f32):
         for i in range(n):
             k = self.ksplit[i]
             if k > 0:
@@ -358,15 +474,17 @@ class Adaptivity:
                 else:
                     ti.atomic_add(self._ctr[C_SPLIT], 1)
                     ti.atomic_add(self._ctr[C_CHILDREN], extra)
-                    self._split_one(i, k, n + off, pid0 + off, frame, seed)
+                    self._split_one(i, k, n + off, pid0 + off, frame, seed, nbr, n_nbr, fit, inv_rho0)
 
     @ti.func
-    def _split_one(self, i, k, slot0, pid_base, frame, seed):
+    def _split_one(self, i, k, slot0, pid_base, frame, seed, nbr: ti.template(), n_nbr: ti.template(), fit,
+                   inv_rho0):
         L = self.p.level[i]
         x0 = self.p.x[i]
         v0 = self.p.v[i]
         pid = self.p.pid[i]
         c0 = self.carry[i]
+        ref0 = self.ref[i]
         # Alg. 1 l. 4: random diagonals of the circumscribing cube, one per split depth and all
         # different (an ordered choice of k of the 4 body diagonals; k <= 3). Independent
         # choices per node would let grandchildren overlap (adaptivity-split-geometry.md).
@@ -383,10 +501,45 @@ class Adaptivity:
             d2 += 1
         if d2 >= hi2:
             d2 += 1
+        Lc = L - k
+        if fit != 0 and k == 1:
+            # of the 4 body diagonals, the one whose two children read the density closest to
+            # the constraint the parent read (ties: the random one first)
+            best = 3.0e38
+            bq = d0
+            mcf = self.lv_m[Lc]
+            hcf = self.lv_h[Lc]
+            ihc = 1.0 / hcf
+            rcf = self.lv_r[Lc]
+            base = mcf * CUBIC * ihc * ihc * ihc      # self
+            w_sib, _g = density_terms_ti(ti.Vector([2.0 * rcf, 0.0, 0.0]), 4.0 * rcf * rcf, ihc)
+            base += mcf * w_sib                        # the sibling, 2 r_child away
+            for t in range(4):
+                q = (d0 + t) % 4
+                u = _diagonal(q)
+                e = 0.0
+                for side in ti.static((-1.0, 1.0)):
+                    xc = x0 + side * rcf * u
+                    rho = base
+                    for kk in range(n_nbr[i]):
+                        j = nbr[i, kk]
+                        dd = xc - self.p.x[j]
+                        ih = density_pair_ih(hcf, ihc, self.p.h[j])
+                        w, _gg = density_terms_ti(dd, dd.dot(dd), ih)
+                        rho += self.p.m[j] * w
+                    if ti.static(self._has_boundary):
+                        rb, _gb = self.boundary.density(xc, hcf, 1.0 / inv_rho0, self.boundary.n_planes,
+                                                        self.boundary.n_boxes)
+                        rho += rb
+                    c = rho * inv_rho0 - 1.0 - ref0
+                    e += c * c
+                if e < best:
+                    best = e
+                    bq = q
+            d0 = bq
         u0 = _diagonal(d0)
         u1 = _diagonal(d1)
         u2 = _diagonal(d2)
-        Lc = L - k
         mc = self.lv_m[Lc]
         rc = self.lv_r[Lc]
         hc = self.lv_h[Lc]
@@ -418,7 +571,13 @@ class Adaptivity:
             self.p.pid[slot] = cpid
             self.hist_pid[slot] = cpid
             self.since_split[slot] = 0
+            self.since_change[slot] = 0
+            self.persist[slot] = 0
+            self.last_dir[slot] = -1
             self.carry[slot] = c0
+            for f in ti.static(self.followers):
+                f[slot] = f[i]
+            self.ref[slot] = ref0
             # children keep the parent's target: below their level only if k was capped, and
             # never coarser, so no child is a merge candidate in the frame it was made
             if c > 0:
@@ -574,6 +733,12 @@ class Adaptivity:
                 self.p.level[i] = L1
                 self.since_split[i] = ti.min(self.since_split[i], self.since_split[j])
                 self.carry[i] = ti.max(self.carry[i], self.carry[j])
+                for f in ti.static(self.followers):
+                    f[i] = wi * f[i] + (1.0 - wi) * f[j]
+                self.ref[i] = wi * self.ref[i] + (1.0 - wi) * self.ref[j]
+                self.since_change[i] = 0
+                self.persist[i] = 0
+                self.last_dir[i] = 1
                 self.alive[j] = 0
 
     # ================================================================== kernels: compaction
@@ -591,6 +756,10 @@ class Adaptivity:
                 self._sm[d] = self.p.m[i]; self._sr[d] = self.p.r[i]; self._sh[d] = self.p.h[i]
                 self._sl[d] = self.p.level[i]; self._sp[d] = self.p.pid[i]
                 self._ss[d] = self.since_split[i]; self._shp[d] = self.hist_pid[i]; self._sc[d] = self.carry[i]
+                for q in ti.static(range(len(self.followers))):
+                    self._follow_s[q][d] = self.followers[q][i]
+                self._sch[d] = self.since_change[i]; self._spe[d] = self.persist[i]; self._sre[d] = self.ref[i]
+                self._sld[d] = self.last_dir[i]
 
     @ti.kernel
     def _k_compact_copy(self, m: ti.i32):
@@ -599,6 +768,10 @@ class Adaptivity:
             self.p.m[i] = self._sm[i]; self.p.r[i] = self._sr[i]; self.p.h[i] = self._sh[i]
             self.p.level[i] = self._sl[i]; self.p.pid[i] = self._sp[i]
             self.since_split[i] = self._ss[i]; self.hist_pid[i] = self._shp[i]; self.carry[i] = self._sc[i]
+            for q in ti.static(range(len(self.followers))):
+                self.followers[q][i] = self._follow_s[q][i]
+            self.since_change[i] = self._sch[i]; self.persist[i] = self._spe[i]; self.ref[i] = self._sre[i]
+            self.last_dir[i] = self._sld[i]
 
     # ================================================================== kernels: stats
     @ti.kernel
