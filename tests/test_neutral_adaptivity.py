@@ -245,3 +245,22 @@ def test_level_gap_keeps_neighbours_within_one_level():
     i, j = pairs[:, 0], pairs[:, 1]
     near = np.linalg.norm(d["x"][i] - d["x"][j], axis=1) < pair_reach_np(d["h"][i], d["h"][j])
     assert np.abs(d["level"][i] - d["level"][j])[near].max() >= 2
+
+
+def test_cli_sets_adaptivity_and_writes_it_to_the_manifest(tmp_path):
+    import json
+    import subprocess
+    import sys
+    out = tmp_path / "run"
+    base = [sys.executable, "-m", "vipfluid.cli", "run", "--scene", "single-dam", "--method", "vip", "--n-star", "100",
+            "--frames", "2", "--out", str(out)]
+    r = subprocess.run(base + ["--set", "adaptivity.persist_coarsen=7", "--set", "adaptivity.level_hysteresis=1.0"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-2000:]
+    m = json.loads((out / "manifest.json").read_text())
+    ad = m["config"]["adaptivity"] if "config" in m else m["adaptivity"]
+    assert ad["persist_coarsen"] == 7 and ad["level_hysteresis"] == 1.0
+    bad = subprocess.run(base[:-1] + [str(tmp_path / "bad"), "--set", "adaptivity.persist_coarsen=-1"],
+                         capture_output=True, text=True)
+    assert bad.returncode == 2 and "persist_coarsen" in bad.stderr and "Traceback" not in bad.stderr
+    assert not (tmp_path / "bad").exists() or not any((tmp_path / "bad").iterdir())

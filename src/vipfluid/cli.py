@@ -71,7 +71,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also write VTK (.vtu + .pvd) snapshots, or (mesh) a splashsurf surface mesh per snapshot "
                         "(mesh/*.ply, *.vtu, surface.pvd; needs pysplashsurf)")
     r.add_argument("--set", type=_kv, action="append", default=[], metavar="KEY=VALUE",
-                   help="override a solver setting, e.g. --set cfl=0.5 (repeatable)")
+                   help="override a setting, e.g. --set cfl=0.5, --set adaptivity.persist_coarsen=10, "
+                        "--set render.anisotropic=false (repeatable)")
     r.add_argument("--clock", choices=["model", "wall"], default=None,
                    help="frame clock feeding the PTPE tau (Eq. 11): model (deterministic cost model, default) or wall")
     r.add_argument("--temporal", default=None, metavar="FILE",
@@ -184,6 +185,14 @@ def _run(args) -> int:
     if args.export == "mesh":
         from .io.mesh import require_pysplashsurf
         require_pysplashsurf()
+    adapt_set = {k[len("adaptivity."):]: overrides.pop(k) for k in list(overrides) if k.startswith("adaptivity.")}
+    if adapt_set:
+        from .adaptivity import AdaptivityConfig
+        from .config import validate
+        validate(AdaptivityConfig, {k: v for k, v in adapt_set.items() if k != "level_hysteresis"}, "--set adaptivity")
+        lh = adapt_set.get("level_hysteresis", 0.5)
+        if not isinstance(lh, (int, float)) or isinstance(lh, bool) or not 0 <= lh <= 4:
+            raise ConfigError(f"--set adaptivity.level_hysteresis: expected a number of levels in [0, 4], got {lh!r}")
     scene.solver_config(**overrides)
     from .temporal import load_temporal
     temporal = load_temporal(args.temporal)
@@ -202,7 +211,8 @@ def _run(args) -> int:
 
     gaze_info = _check_gaze(args.gaze, scene, method)
     sim = Simulation(scene, n_star=n_star, method=args.method, seed=args.seed, arch=args.arch, solver=overrides,
-                     gaze=gaze_info["spec"], view_size=(args.width, args.height), temporal=temporal)
+                     gaze=gaze_info["spec"], view_size=(args.width, args.height), temporal=temporal,
+                     adaptivity=adapt_set or None)
     sim.keep_saliency = args.render and "saliency" in args.view
     render = None
     if args.render:
