@@ -54,7 +54,7 @@ def figure4(args, out: Path) -> None:
         m.compute(p, n, sim.solver.rho, sim._gbuf.gbuffer, sim.camera, gs)
         imgs.append(r.render(x, rad, scalar=m.s.to_numpy()[:n], gaze=gs.overlay(sim.camera)))
         titles.append(f"alpha = {label}" + (" (spatial only)" if alpha == 0 else " (temporal only)" if alpha == 1 else ""))
-    _grid(imgs, titles, 1, 4, out / "figure4-saliency-alpha.png",
+    _grid(imgs, titles, 1, 4, out / "figure4-saliency-alpha.jpg",
           f"{args.scene}: saliency s for alpha = 0, 1/3, 2/3, 1 (Eq. 1), frame {args.frames}, n* = {args.n_star}")
 
 
@@ -75,7 +75,7 @@ def figure1(args, out: Path) -> None:
             acc.append(r.render(st["x"], st["r"], level=st["level"], gaze=gaze))
         titles.append(f"{m}: {st['x'].shape[0]:,} particles (mean {np.mean(ns):,.0f})")
     _grid(shaded + level, titles + [t.split(":")[0] + " levels (white fine, blue coarse)" for t in titles], 2, 4,
-          out / "figure1-methods.png", f"{args.scene}, n* = {args.n_star}, frame {args.frames}")
+          out / "figure1-methods.jpg", f"{args.scene}, n* = {args.n_star}, frame {args.frames}")
 
 
 def main(argv=None) -> int:
