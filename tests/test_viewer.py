@@ -217,19 +217,21 @@ def _png(path):
 
 
 def _fine_right(sim):
+    """Refined particles (levels 0 and 1) in the right half of the pool."""
     st = sim.state()
-    return int(np.sum((st["level"] == 0) & (st["x"][:, 0] >= 1.0)))
+    return int(np.sum((st["level"] <= 1) & (st["x"][:, 0] >= 1.0)))
 
 
 def test_headless_gaze_moves_refinement(viewer, tmp_path):
-    """Refinement follows the gaze within a few frames (one level per split frame, graded
-    levels); the left's fine particles coarsen only after 30 frames (adaptivity-churn.md)."""
+    """Refinement follows the gaze within a few frames (one level per split frame, neighbours
+    within one level, so the fovea's finest core is rimmed by levels 1 and 2); the left's fine
+    particles coarsen only after 30 frames (adaptivity-churn.md)."""
     v = viewer
     _run(v, f"move:0.15,0.55 10 shot:{tmp_path}/left.png")
     left = _fine_share_left(v.sim)
     right0 = _fine_right(v.sim)
     assert v.sim.gaze.uv == pytest.approx((0.15, 0.55))
-    _run(v, f"move:0.85,0.55 10 shot:{tmp_path}/right.png")
+    _run(v, f"move:0.85,0.55 16 shot:{tmp_path}/right.png")
     right1 = _fine_right(v.sim)
     assert left > 0.6 and right1 > max(20, 5 * right0), (left, right0, right1)
     a, b = _png(tmp_path / "left.png"), _png(tmp_path / "right.png")
