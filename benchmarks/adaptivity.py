@@ -79,11 +79,16 @@ def restore(snap) -> None:
 
 
 # ---------------------------------------------------------------- one run
-def energies(sim) -> tuple[float, float]:
+def energies(sim, emitted_from: int | None = None) -> tuple[float, float]:
+    """(kinetic, potential) energy in J; with ``emitted_from``, of the particles whose pid is
+    below it (the material present before this frame's emitters added any)."""
     n = sim.particles.n
     m = sim.particles.m.to_numpy()[:n].astype(np.float64)
     v = sim.particles.v.to_numpy()[:n].astype(np.float64)
     x = sim.particles.x.to_numpy()[:n].astype(np.float64)
+    if emitted_from is not None:
+        keep = sim.particles.pid.to_numpy()[:n] < emitted_from
+        m, v, x = m[keep], v[keep], x[keep]
     ke = 0.5 * float(np.sum(m * np.sum(v * v, 1)))
     g = np.asarray(sim.cfg.gravity, np.float64)
     pe = -float(np.sum(m * (x @ g)))
@@ -174,14 +179,16 @@ def run(scene: str, method: str, n_star: int, seed: int, frames: int, paired: in
             e0 = energies(sim)
             orig = sim._adapt_frame
             sim._adapt_frame = lambda: {}
+            # the emitters' inflow is not the solver's loss: count the material present at the start
+            # (and, with adaptation, the split children: their pids come first)
             sim.step()
-            e_no = energies(sim)
+            e_no = energies(sim, pid0)
             restore(snap)
             sim._adapt_frame = orig
             cc = constraint_change(sim, orig)
             restore(snap)
             sim.step()
-            e_ad = energies(sim)
+            e_ad = energies(sim, pid0 + int(sim.adapt._ctr[C_CHILDREN]))
             restore(snap)
             pairs.append({"frame": f, "ke0": e0[0], "ke_no": e_no[0], "ke_ad": e_ad[0],
                           "e0": sum(e0), "e_no": sum(e_no), "e_ad": sum(e_ad), **cc})
