@@ -6,9 +6,13 @@ import pytest
 os.environ.setdefault("VIPFLUID_THREADS", "2")
 
 
-@pytest.fixture(scope="session", autouse=True)
+@pytest.fixture(scope="module", autouse=True)
 def taichi_cpu():
+    """A fresh Taichi runtime for every test module: the suite builds a few hundred
+    simulations, and one runtime accumulating all their fields crashed (a segfault in
+    to_numpy) once the adaptive methods carried more per-particle state."""
     from vipfluid import backend
+    backend.reset()
     backend.init("cpu")
     yield
 

@@ -48,6 +48,18 @@ def init(arch: str = "cpu", *, threads: int | None = None, debug: bool = False, 
     raise BackendError(f"arch: {arch} requested but not available on this machine")
 
 
+def reset() -> None:
+    """Drop the Taichi runtime and every field and kernel in it; the next :func:`init` starts a
+    fresh one. Long test sessions use it between modules: each Simulation allocates its fields
+    as new SNode trees, which a single runtime only holds so many of."""
+    global _current
+    if _current is None:
+        return
+    import taichi as ti
+    ti.reset()
+    _current = None
+
+
 def _arch_name(a) -> str:
     s = str(a).split(".")[-1].lower()
     return "cpu" if s in ("x64", "arm64", "cpu") else s
