@@ -161,6 +161,24 @@ def run(scene: str, method: str, n_star: int, seed: int, frames: int, paired: in
     from vipfluid.adaptivity.split_merge import C_CHILDREN
     sim = Simulation(scene, n_star=n_star, method=method, seed=seed, adaptivity=adapt)
     rows = []
+    # emitted particles against their first target (captured where the targets are computed)
+    entry = {"n": 0, "within1": 0, "exact": 0}
+    emitted_last: list[tuple[int, int]] = []
+    if sim.method.adaptive and sim.emitters:
+        orig_targets = sim._targets
+
+        def _targets(gs, hysteresis, lap=lambda name: None):
+            out = orig_targets(gs, hysteresis, lap)
+            n = sim.particles.n
+            pid = sim.particles.pid.to_numpy()[:n]
+            mask = np.zeros(n, bool)
+            for p0, k in emitted_last:
+                mask |= (pid >= p0) & (pid < p0 + k)
+            if mask.any():
+                d = np.abs(sim.particles.level.to_numpy()[:n][mask] - sim._target.to_numpy()[:n][mask])
+                entry["n"] += int(mask.sum()); entry["within1"] += int(np.sum(d <= 1)); entry["exact"] += int(np.sum(d == 0))
+            return out
+        sim._targets = _targets
     last_change: dict[int, tuple[int, int]] = {}     # pid -> (frame, direction)
     churn = {"changed_mass": [], "within30_reversal": 0, "within30_cascade": 0, "changes": 0,
              "merges": 0, "merge_undo30": 0}
@@ -195,6 +213,7 @@ def run(scene: str, method: str, n_star: int, seed: int, frames: int, paired: in
         t0 = time.perf_counter()
         s = sim.step()
         wall = (time.perf_counter() - t0) * 1e3
+        emitted_last = [r for e in sim.emitters for r in e.recent if r[0] >= pid0]
         ke, pe = energies(sim)
         n = sim.particles.n
         if sim.method.adaptive and f > 100:
@@ -249,7 +268,9 @@ def run(scene: str, method: str, n_star: int, seed: int, frames: int, paired: in
         out.update(changed_mass=float(np.mean(churn["changed_mass"])) if churn["changed_mass"] else 0.0,
                    within30_reversal=churn["within30_reversal"] / ch, within30_cascade=churn["within30_cascade"] / ch,
                    merge_undo30=churn["merge_undo30"] / max(churn["merges"], 1),
-                   level_gap_max=max(gaps) if gaps else None)
+                   level_gap_max=max(gaps) if gaps else None,
+                   emitted_within1=entry["within1"] / entry["n"] if entry["n"] else None,
+                   emitted_exact=entry["exact"] / entry["n"] if entry["n"] else None)
     if pairs:
         inj_ke = [p["ke_ad"] - p["ke_no"] for p in pairs]
         inj_e = [p["e_ad"] - p["e_no"] for p in pairs]
@@ -275,8 +296,8 @@ def table(results: list[dict]) -> str:
         groups.setdefault((r["scene"], r["n_star"], r["method"]), []).append(r)
     lines = ["| scene | n* | method | seeds | KE 151-200 (J) | KE / hires | max speed / hires | substeps / hires | "
              "particles | ms/frame | events/frame | changed mass/frame | re-change <30 (rev / casc) | "
-             "merges undoing split <30 | max level gap |",
-             "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "merges undoing split <30 | max level gap | emitted at / within 1 of target |",
+             "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for (scene, ns, method), rs in sorted(groups.items(), key=lambda kv: (kv[0][0], kv[0][1], ORDER.get(kv[0][2], 9))):
         hs = [ref.get((scene, ns, r["seed"])) for r in rs]
         def ratio(key):
@@ -293,7 +314,9 @@ def table(results: list[dict]) -> str:
                      f"{g('changed_mass', '{:.2%}') if method != 'hires' else '-'} | "
                      + (f"{g('within30_reversal', '{:.1%}')} / {g('within30_cascade', '{:.1%}')}" if method != "hires" else "-")
                      + f" | {g('merge_undo30', '{:.1%}') if method != 'hires' else '-'} | "
-                     f"{max((r.get('level_gap_max') or 0) for r in rs) if method != 'hires' else '-'} |")
+                     f"{max((r.get('level_gap_max') or 0) for r in rs) if method != 'hires' else '-'} | "
+                     + (f"{g('emitted_exact', '{:.0%}')} / {g('emitted_within1', '{:.0%}')}" if method != "hires" else "-")
+                     + " |")
     pr = [r for r in results if "paired_frames" in r]
     if pr:
         lines += ["", "Paired one-frame test (mean over the sampled frames; E = kinetic + potential):", "",

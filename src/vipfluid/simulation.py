@@ -20,6 +20,7 @@ from .methods import get_method
 from .scenes import Scene, load_scene
 
 log = logging.getLogger("vipfluid")
+EMIT_MEMORY = 8   # layers per emitter whose particles' targets choose its next emission level
 
 
 @dataclass
@@ -144,10 +145,14 @@ class Simulation:
         off = 0
         discs = []
         el = self.method.emit_level(N)
+        lo_l, hi_l = self.method.level_range(N)
         for e in sc.emitters:
-            st = EmitterState(e, float(self.table.spacing(el)), el, off)
-            off += len(st.disc)
-            discs.append(st.disc)
+            # adaptive methods: a disc per level, the level following the targets of what the
+            # emitter emitted last (adaptivity-churn.md); it starts at the method's emit level
+            levels = {l: float(self.table.spacing(l)) for l in range(lo_l, hi_l + 1)} if self.method.adaptive else None
+            st = EmitterState(e, float(self.table.spacing(el)), el, off, levels=levels)
+            off += st.size
+            discs.append(st.all_discs())
             self.emitters.append(st)
         if off > MAX_DISC:
             raise ConfigError(f"emitters: the nozzles hold {off} particles per layer at this n*, more than {MAX_DISC}")
@@ -231,6 +236,7 @@ class Simulation:
         gs = self.gaze.sample(self.time, self.camera)
         self._targets(gs, hysteresis=True, lap=lap)
         out = dict(self.last_targets)
+        self._emit_levels()
         lap("target")
         st = self.adapt.update(self._target, n, neighbors=self.solver.grid)
         lap("split_merge")
@@ -250,6 +256,21 @@ class Simulation:
         out.update(splits=st["splits"], merges=st["merges"], per_level=per,
                    capacity_refusals=st.get("capacity_refusals", 0))
         return out
+
+    def _emit_levels(self) -> None:
+        """Each emitter emits next at the median target level of the particles of its last
+        layers that are still live (so emitted particles enter at their target level)."""
+        if not self.emitters or not any(e.recent for e in self.emitters):
+            return
+        n = self.particles.n
+        pid = self.particles.pid.to_numpy()[:n]
+        tgt = self._target.to_numpy()[:n]
+        for e in self.emitters:
+            mask = np.zeros(n, bool)
+            for p0, k in e.recent:
+                mask |= (pid >= p0) & (pid < p0 + k)
+            if mask.any():
+                e.set_level(int(np.round(np.median(tgt[mask]))))
 
     def _targets(self, gs, hysteresis: bool, lap=lambda name: None):
         """Target levels of the live particles into ``_target`` (returned): Eq. 9 from the
@@ -418,6 +439,7 @@ class Simulation:
                 self.solver._k_emit(p.n, k, e.offset, p.next_pid, *c.astype(np.float32), *v.astype(np.float32),
                                     float(self.table.mass(lv)), float(self.table.radius(lv)),
                                     float(self.table.support(lv)), lv)
+                e.recent = (e.recent + [(p.next_pid, k)])[-EMIT_MEMORY:]
                 p.n += k
                 p.next_pid += k
                 e.emitted += k

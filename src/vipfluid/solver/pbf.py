@@ -611,3 +611,7 @@ class PBFSolver:
             self.p.level[i] = level
             self.p.pid[i] = pid0 + k
             self.active[i] = 1
+            # the slot may hold a removed particle's solver state
+            self.rho_off[i] = 0.0
+            self.xsph_boost[i] = 0.0
+            self.wabs[i] = 0.0

@@ -47,18 +47,55 @@ class EmitterState:
 
     The layer spacing is k dx^3 / (π R^2) for a disc of k particles, so the emitted volume
     rate equals the nozzle's π R^2 speed exactly even when the disc is coarse (a nozzle a few
-    particles wide would otherwise emit up to 50 % too much or too little)."""
+    particles wide would otherwise emit up to 50 % too much or too little).
 
-    def __init__(self, spec, dx: float, level: int, offset: int):
+    ``levels`` ({level: dx}) gives the emitter one disc per level (adaptive methods): it emits at
+    ``level``, and :meth:`set_level` switches the disc, keeping the fraction of the layer
+    already travelled, so the volume rate stays exact across a switch. The discs lie one after
+    the other in the solver's disc buffer from ``offset`` on (:meth:`all_discs`)."""
+
+    def __init__(self, spec, dx: float, level: int, offset: int, levels: dict | None = None):
         self.spec = spec
-        self.level = level
         self.dir = np.asarray(spec.direction, np.float64) / np.linalg.norm(spec.direction)
-        self.disc = disc_points(self.dir, spec.radius, dx)
-        self.dx = len(self.disc) * dx**3 / (math.pi * spec.radius**2)   # layer spacing (m)
-        self.offset = offset
+        self._discs: dict[int, tuple[np.ndarray, int, float]] = {}
+        off = offset
+        for lv, d in sorted((levels or {level: dx}).items()):
+            disc = disc_points(self.dir, spec.radius, d)
+            self._discs[int(lv)] = (disc, off, len(disc) * d**3 / (math.pi * spec.radius**2))
+            off += len(disc)
+        self.size = off - offset          # disc slots used in the buffer
+        self.level = int(level)
         self.travel = self.dx  # emit the first layer at the start time
         self.emitted = 0
         self.refused = 0
+        self.recent: list[tuple[int, int]] = []   # (first pid, count) of the last layers emitted
+
+    @property
+    def disc(self) -> np.ndarray:
+        return self._discs[self.level][0]
+
+    @property
+    def offset(self) -> int:
+        return self._discs[self.level][1]
+
+    @property
+    def dx(self) -> float:
+        """Layer spacing (m) at the current level."""
+        return self._discs[self.level][2]
+
+    @property
+    def levels(self) -> list[int]:
+        return sorted(self._discs)
+
+    def all_discs(self) -> np.ndarray:
+        return np.concatenate([self._discs[lv][0] for lv in self.levels])
+
+    def set_level(self, level: int) -> None:
+        level = int(min(max(level, self.levels[0]), self.levels[-1]))
+        if level != self.level:
+            frac = self.travel / self.dx
+            self.level = level
+            self.travel = frac * self.dx
 
     def layers_due(self, t: float, dt: float) -> list[float]:
         """Offsets along the direction of the layers to emit in the substep [t, t+dt)."""
