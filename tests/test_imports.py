@@ -7,7 +7,7 @@ from pathlib import Path
 SRC = Path(__file__).resolve().parents[1] / "src"
 
 # private names still imported across packages, each with the change that removes it
-PENDING = {("vipfluid.saliency.config", "vipfluid.config", "_Strict")}    # -> StrictModel (saliency/ owner)
+PENDING: set = set()    # private names still crossing packages (none)
 
 
 def _modules() -> dict[str, tuple[Path, bool]]:

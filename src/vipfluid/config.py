@@ -24,7 +24,6 @@ class StrictModel(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-_Strict = StrictModel   # the old private name, still imported by saliency/config.py until it moves to StrictModel
 
 
 class SolverConfig(StrictModel):

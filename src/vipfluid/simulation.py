@@ -160,7 +160,7 @@ class Simulation:
             self.solver.set_disc(np.concatenate(discs))
         self.gaze_spec = gaze
         self.view_size = tuple(int(v) for v in view_size)
-        self.saliency = self.adapt = self._gbuf = self.tsp = None
+        self.saliency = self.adapt = self.gbuf = self.tsp = None
         self.last_targets: dict = {}
         self.last_saliency: dict | None = None
         self.keep_saliency = False      # copy x, r, s each frame (for --view saliency)
@@ -188,7 +188,7 @@ class Simulation:
         self.camera = camera_for(sc, w, h)
         self.gaze = gaze_from_spec(self.gaze_spec, self.camera)
         # the G-buffer of the previous frame feeds the saliency model (Fig. 2); "normal" mode skips shading
-        self._gbuf = renderer_for(sc, "normal", False, w, h, N, share_buffers=False)
+        self.gbuf = renderer_for(sc, "normal", False, w, h, N, share_buffers=False)   # the saliency G-buffer (public: scripts/figures.py)
         lo, hi = sc.domain.min, sc.domain.max
         self.saliency = SaliencyModel(validate(SaliencyConfig, {"n_levels": N, **saliency_cfg}, "saliency"),
                                       self.capacity, lo, hi, self.table)
@@ -280,9 +280,9 @@ class Simulation:
         n = p.n
         out: dict = {}
         if self.method.policy == "vip":
-            self._gbuf.render_fields(p.x, p.r, n=n, level=p.level)
+            self.gbuf.render_fields(p.x, p.r, n=n, level=p.level)
             lap("gbuffer")
-            out = self.saliency.compute(p, n, self.solver.rho, self._gbuf.gbuffer, self.camera, gs)
+            out = self.saliency.compute(p, n, self.solver.rho, self.gbuf.gbuffer, self.camera, gs)
             lap("saliency")
             from .saliency.fovea import hysteresis_levels
             hysteresis_levels(n, self.cfg.n_levels, self.level_hysteresis if hysteresis else 0.0, self.saliency.s,
@@ -433,15 +433,8 @@ class Simulation:
                                     p.capacity, self.time)
                         self._capacity_warned = True
                     continue
-                c = np.asarray(e.spec.center) + e.dir * travel
-                v = e.dir * e.spec.speed
-                lv = e.level
-                self.solver._k_emit(p.n, k, e.offset, p.next_pid, *c.astype(np.float32), *v.astype(np.float32),
-                                    float(self.table.mass(lv)), float(self.table.radius(lv)),
-                                    float(self.table.support(lv)), lv)
                 e.recent = (e.recent + [(p.next_pid, k)])[-EMIT_MEMORY:]
-                p.n += k
-                p.next_pid += k
+                self.solver.emit(k, e.offset, np.asarray(e.spec.center) + e.dir * travel, e.dir * e.spec.speed, e.level)
                 e.emitted += k
                 total += k
         return total

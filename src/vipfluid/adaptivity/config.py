@@ -16,7 +16,7 @@ class AdaptivityConfig(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     split: bool = True
-    """Off switch of Alg. 1 (STYLE 8)."""
+    """Off switch of Alg. 1 (docs/conventions.md 8)."""
     merge: bool = True
     """Off switch of Alg. 2."""
     seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0

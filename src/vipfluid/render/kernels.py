@@ -11,7 +11,7 @@ passes are deterministic and need no float or 64-bit atomics (which Vulkan may l
   ``atomic_add``, which is associative, unlike a float sum in thread order.
 
 Field layouts: image fields are indexed [y, x] (row y = 0 at the top), shape (height, width).
-Kernel arguments follow STYLE 6: parameters, inputs (``_in``), outputs (``_out``).
+Kernel arguments follow docs/conventions.md 6: parameters, inputs (``_in``), outputs (``_out``).
 The camera is a (6,) vec3 field, rows as in :meth:`Camera.uniforms`.
 """
 

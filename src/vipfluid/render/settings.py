@@ -1,4 +1,4 @@
-"""Typed, validated configuration of the SSF renderer (static per Renderer; STYLE 1, 4)."""
+"""Typed, validated configuration of the SSF renderer (static per Renderer; docs/conventions.md 1, 4)."""
 from __future__ import annotations
 
 from typing import Literal

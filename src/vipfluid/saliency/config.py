@@ -9,10 +9,10 @@ from typing import Annotated, Literal
 
 from pydantic import Field
 
-from ..config import _Strict, validate
+from ..config import StrictModel, validate
 
 
-class SaliencyConfig(_Strict):
+class SaliencyConfig(StrictModel):
     """Saliency model settings. Units: SI (m, s, kg/m^3), angles in degrees."""
 
     alpha: Annotated[float, Field(ge=0.0, le=1.0)] = 2.0 / 3.0

@@ -4,7 +4,7 @@ One source for CPU, CUDA and Vulkan: f32 arithmetic, and only i32 atomics (max o
 pattern of non-negative floats, whose integer order is their float order; add on counters), so
 nothing needs float or 64-bit atomics. Per-particle fields are ``ti.template()`` arguments and
 live counts are ``ti.i32`` arguments, so nothing recompiles from frame to frame.
-Argument order (STYLE 6): parameters, inputs (``_in``), outputs (``_out``).
+Argument order (docs/conventions.md 6): parameters, inputs (``_in``), outputs (``_out``).
 Images are indexed [y, x] with y down (the renderer's G-buffer); the camera is the renderer's
 (6,) vec3 row field (``Camera.uniforms``).
 """

@@ -7,7 +7,7 @@ Two roles, both per particle:
   gradient, so that particles next to a wall reach rest density instead of being sucked into
   it (docs/decisions/boundary-density.md);
 * a hard projection out of every solid, to a tiny per-particle offset inside the fluid side
-  (PITFALLS: without the offset particles clamped into a corner land on one point).
+  (docs/pitfalls.md: without the offset particles clamped into a corner land on one point).
 """
 
 import numpy as np

@@ -6,7 +6,7 @@ the (2 reach + 1)^3 cells around a particle hold every j within the pair reach m
 are one contiguous range of the sorted arrays: a query scans (2 reach + 1)^2 ranges and skips
 the rows that lie beyond h_max.
 
-Determinism (PITFALLS): the scatter of the counting sort is serial on CPU (stable: the order
+Determinism (docs/pitfalls.md): the scatter of the counting sort is serial on CPU (stable: the order
 within a cell is the previous order), the scan is a blocked two-level scan that gives the
 same integers on every backend. On GPUs the scatter uses atomics (``stable=False``).
 """

@@ -55,7 +55,7 @@ class Particles:
     """Fixed-capacity SoA particle arrays; ``n`` (host int) is the live count.
 
     Fields: x, v (m, m/s), m (kg), r, h (m), level, pid (persistent id). Solver scratch lives in
-    the solver, not here (STYLE 3).
+    the solver, not here (docs/conventions.md 3).
     """
 
     def __init__(self, capacity: int):

@@ -1,6 +1,6 @@
 """Position Based Fluids (Macklin & Müller 2013, ref. [18]) with per-particle mass and support.
 
-One substep (STYLE 5: the host step reads like the paper's Algorithm 1)::
+One substep (conventions 5, docs/conventions.md: the host step reads like the paper's Algorithm 1)::
 
     predict()                      v += dt g ; x* = x + dt v           (Alg. 1, l. 2-3)
     sort_and_find_neighbours()     counting sort, reorder, lists       (l. 5-7)
@@ -58,7 +58,7 @@ class SubstepStats:
 def rest_denominator(table: LevelTable, level: int = 0) -> float:
     """Σ_k |∇_k C_i|^2 (our mass-weighted form) for a particle inside a rest lattice.
 
-    Used to scale the constraint relaxation ε and s_corr to the units (PITFALLS: s_corr's k
+    Used to scale the constraint relaxation ε and s_corr to the units (docs/pitfalls.md: s_corr's k
     must be scaled; here k is relative to the λ of a unit compression)."""
     dx = float(table.spacing(level)); h = float(table.support(level)); m = float(table.mass(level))
     k = int(np.ceil(h / dx)) + 1
@@ -81,7 +81,7 @@ def lattice_density(table: LevelTable, level: int = 0) -> float:
 
 @ti.data_oriented
 class PBFSolver:
-    """Owns its scratch (STYLE 3); reads and writes a :class:`Particles` store."""
+    """Owns its scratch (conventions 3); reads and writes a :class:`Particles` store."""
 
     def __init__(self, particles: Particles, boundary: Boundary, table: LevelTable, cfg: SolverConfig,
                  sinks=(), stable_sort: bool = True, level_range: tuple[int, int] | None = None):
@@ -427,7 +427,7 @@ class PBFSolver:
             rho += rb
             gi += gb
             self.rho[i] = rho
-            c = ti.max(rho * inv_rho0 - 1.0 - self.rho_off[i], 0.0)   # compression only (PITFALLS)
+            c = ti.max(rho * inv_rho0 - 1.0 - self.rho_off[i], 0.0)   # compression only (docs/pitfalls.md)
             self.err[i] = c
             q = h0 / hi
             eps = relax * s_ref0 * q * q * q * q * q
@@ -599,6 +599,18 @@ class PBFSolver:
         a = np.zeros((MAX_DISC, 3), np.float32)
         a[: len(pts)] = pts
         self.disc.from_numpy(a)
+
+    def emit(self, count: int, disc_offset: int, center, velocity, level: int) -> int:
+        """Append ``count`` particles of ``level`` at ``center`` + the disc points from
+        ``disc_offset`` (set_disc), all with ``velocity``; returns how many (the live count
+        and next pid of the particle store are updated here, their one owner for emission)."""
+        p, t = self.p, self.table
+        c = np.asarray(center, np.float32); v = np.asarray(velocity, np.float32)
+        self._k_emit(p.n, count, disc_offset, p.next_pid, c[0], c[1], c[2], v[0], v[1], v[2],
+                     float(t.mass(level)), float(t.radius(level)), float(t.support(level)), int(level))
+        p.n += count
+        p.next_pid += count
+        return count
 
     @ti.kernel
     def _k_emit(self, base: ti.i32, count: ti.i32, off: ti.i32, pid0: ti.i32, cx: ti.f32, cy: ti.f32, cz: ti.f32,

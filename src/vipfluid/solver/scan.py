@@ -1,6 +1,6 @@
 """Deterministic exclusive prefix sum of i32 counts (blocked two-level scan).
 
-Taichi's ``PrefixSumExecutor`` refuses the CPU backend (PITFALLS), so the neighbour grid's
+Taichi's ``PrefixSumExecutor`` refuses the CPU backend (docs/pitfalls.md), so the neighbour grid's
 counting sort and the adaptivity's split/compaction share this one: block sums in parallel, a
 serial scan of the (few) block sums, then each block in parallel. Integer-only, so every backend
 gives the same result; this is the one place to swap in a device scan for GPUs.
