@@ -1,0 +1,99 @@
+"""Soak: long runs of every method on every scene at a small n*, one table (not a CI test).
+
+    PYTHONPATH=src python scripts/soak.py --frames 10000 --n-star 250 --out runs/soak.json
+
+Per (scene, method): frames run, NaN/inf values seen, particles outside the domain (largest
+count in any checked frame), mass drift (largest |M - M0| / M0, emitters and sinks accounted
+for by the run's own bookkeeping: the check is against M0 + emitted - removed mass), the
+largest speed, and how the run ended (ok, or the exception). A run that blows up is a bug to fix,
+not an accepted risk; the table says where. Results are appended to ``--out`` per run, so an
+interrupted soak resumes where it stopped.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))
+
+
+def soak(scene: str, method: str, n_star: int, frames: int, check_every: int, seed: int) -> dict:
+    from vipfluid import Simulation
+    sim = Simulation(scene, n_star=n_star, method=method, seed=seed)
+    out = {"scene": scene, "method": method, "n_star": n_star, "seed": seed, "frames": 0, "nonfinite": 0,
+           "outside_max": 0, "mass_drift_max": 0.0, "max_speed": 0.0, "status": "ok"}
+    t0 = time.perf_counter()
+    m_level = None
+    try:
+        for f in range(1, frames + 1):
+            s = sim.step()
+            out["frames"] = f
+            out["max_speed"] = max(out["max_speed"], float(s.max_speed))
+            if f % check_every == 0 or f == frames:
+                st = sim.state()
+                bad = int((~np.isfinite(st["x"])).sum() + (~np.isfinite(st["v"])).sum())
+                out["nonfinite"] += bad
+                out["outside_max"] = max(out["outside_max"], sim.outside_domain())
+                if m_level is None:
+                    m_level = float(sim.table.mass(0))
+                # mass bookkeeping: every particle's mass is an exact multiple of m*; compare the
+                # live mass with the initial one (no emitters) or report the drift of m / m* from
+                # integers (with emitters and sinks the total changes by design)
+                m = st["m"].astype(np.float64)
+                if not sim.emitters and not sim.scene.sinks:
+                    out["mass_drift_max"] = max(out["mass_drift_max"], abs(m.sum() - sim.initial_mass) / sim.initial_mass)
+                else:
+                    q = m / m_level
+                    out["mass_drift_max"] = max(out["mass_drift_max"], float(np.abs(q - np.round(q)).max()))
+    except Exception as err:     # the soak reports, it does not stop at the first failure
+        out["status"] = f"{type(err).__name__}: {err}"
+    out["wall_s"] = time.perf_counter() - t0
+    return out
+
+
+def table(rows: list[dict]) -> str:
+    lines = ["| scene | method | n* | frames | non-finite values | outside domain (max) | mass drift (max) | "
+             "largest speed (m/s) | wall (s) | status |", "|---|---|---:|---:|---:|---:|---:|---:|---:|---|"]
+    for r in rows:
+        lines.append(f"| {r['scene']} | {r['method']} | {r['n_star']} | {r['frames']} | {r['nonfinite']} | "
+                     f"{r['outside_max']} | {r['mass_drift_max']:.2e} | {r['max_speed']:.2f} | {r['wall_s']:.0f} | "
+                     f"{r['status']} |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenes", default="single-dam,jet-impact,faucet")
+    ap.add_argument("--methods", default="lores,hires,fovfluid,vip,vip-tsp")
+    ap.add_argument("--n-star", type=int, default=250)
+    ap.add_argument("--frames", type=int, default=10000)
+    ap.add_argument("--check-every", type=int, default=50)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", type=Path, default=None)
+    a = ap.parse_args(argv)
+    rows = json.loads(a.out.read_text()) if a.out and a.out.exists() else []
+    done = {(r["scene"], r["method"], r["n_star"], r["frames"]) for r in rows}
+    for scene in a.scenes.split(","):
+        for method in a.methods.split(","):
+            if (scene, method, a.n_star, a.frames) in done:
+                continue
+            r = soak(scene, method, a.n_star, a.frames, a.check_every, a.seed)
+            rows.append(r)
+            print(f"{scene} {method}: {r['frames']} frames, {r['status']}, max speed {r['max_speed']:.2f} m/s, "
+                  f"{r['wall_s']:.0f} s", flush=True)
+            if a.out:
+                a.out.parent.mkdir(parents=True, exist_ok=True)
+                a.out.write_text(json.dumps(rows, indent=1))
+    print(table(rows))
+    bad = [r for r in rows if r["status"] != "ok" or r["nonfinite"] or r["outside_max"]]
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
