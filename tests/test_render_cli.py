@@ -66,7 +66,7 @@ def test_export_mesh_missing_pysplashsurf_one_line(tmp_path, capsys, monkeypatch
 
 
 def test_run_render_diffuse_columns_and_mesh(tmp_path):
-    pytest.importorskip("pysplashsurf")
+    pytest.importorskip("pysplashsurf", reason="pysplashsurf is in the test extra; install .[test]")
     out = tmp_path / "run"
     rc = _main(["run", "--scene", "single-dam", "--n-star", "40", "--frames", "3", "--save-every", "3",
                 "--out", str(out), "--render", "--resolution", "96x54", "--export", "mesh", "--quiet"])
