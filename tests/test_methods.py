@@ -1,7 +1,8 @@
 """The adaptive methods run through the whole pipeline (gaze -> saliency -> split/merge -> PBF).
 
-Smoke level only: the long-run behaviour of vip (its liquid gains energy from split and merge)
-is measured in docs/results/vip-adapt-energy.md and listed under the README's known gaps."""
+Smoke level here; the energy of the adaptive methods against hires (KE, largest speed, substeps,
+churn, the paired one-frame test) is measured by benchmarks/adaptivity.py
+(docs/results/vip-adapt-energy.md) and its fast parts are tested in test_neutral_adaptivity.py."""
 import numpy as np
 import pytest
 
