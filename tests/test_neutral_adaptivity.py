@@ -268,7 +268,8 @@ def test_cli_sets_adaptivity_and_writes_it_to_the_manifest(tmp_path):
 
 def test_reference_survives_the_history_remap_of_new_particles():
     """Emitted particles arrive without history (the pid check remaps it on the host); the
-    reference constraint captured just before the update must stay theirs, not become 0."""
+    reference constraint and vip-tsp's carried saliency, written just before the update, must
+    stay theirs, not become 0."""
     t = LevelTable(4, R_STAR, 1000.0, 4.2)
     x = np.array([[0.3 + 0.1 * k, 0.5, 0.5] for k in range(6)])
     p = Particles(64)
@@ -279,5 +280,7 @@ def test_reference_survives_the_history_remap_of_new_particles():
     p.pid.from_numpy(np.r_[[0, 1, 2, 3, 10, 11], np.zeros(58)].astype(np.int32))
     ref = np.zeros(64, np.float32); ref[:6] = [0.1, 0.2, 0.3, 0.4, -0.5, 0.6]
     ad.ref.from_numpy(ref)
+    ad.carry.from_numpy(ref * 2)                         # vip-tsp's saliency, written the same way
     ad.update(np.full(6, 2, np.int32), p.n)              # no events, but a remap
     np.testing.assert_allclose(ad.ref.to_numpy()[:6], ref[:6])
+    np.testing.assert_allclose(ad.carry.to_numpy()[:6], 2 * ref[:6])

@@ -272,9 +272,9 @@ class Adaptivity:
         want = pid[:n]
         pos = np.minimum(np.searchsorted(known_pid, want), max(len(known_pid) - 1, 0))
         hit = known_pid[pos] == want if len(known_pid) else np.zeros(n, bool)
-        # every history field by pid; new pids get "never changed" and zeros. ``ref`` is not
-        # history: it is captured for the current order just before the update
-        fresh = {"since_split": SINCE_MAX, "since_change": SINCE_MAX, "carry": 0, "persist": 0, "last_dir": 0}
+        # every history field by pid; new pids get "never changed" and zeros. ``ref`` and ``carry``
+        # are not history: they are written for the current order just before the update
+        fresh = {"since_split": SINCE_MAX, "since_change": SINCE_MAX, "persist": 0, "last_dir": 0}
         for name, fill in fresh.items():
             f = getattr(self, name)
             a = f.to_numpy()
