@@ -75,19 +75,11 @@ def _sphere_hit(c: ti.math.vec3, r: ti.f32, D: ti.math.vec3) -> ti.math.vec3:
 
 
 @ti.func
-def _bbox(cam: ti.template(), c: ti.math.vec3, r: ti.f32) -> ti.math.ivec4:
-    """Pixel bounding box [x0, x1) x [y0, y1) of the sphere's projection, exact: planes x = k z
-    through the eye tangent to the sphere satisfy k^2 (cz^2 - r^2) - 2 k cx cz + cx^2 - r^2 = 0.
-    Requires cz > r."""
+def _bbox_from_slopes(cam: ti.template(), kx0, kx1, ky0, ky1) -> ti.math.ivec4:
+    """Pixel box [x0, x1) x [y0, y1) between the tangent planes x = k z (kx0 < kx1) and
+    y = k z (ky0 < ky1) in eye space, clamped to the image (shared by spheres and ellipsoids)."""
     fc = cam[4]
     wh = cam[5]
-    den = c.z * c.z - r * r
-    sx = ti.sqrt(ti.max(c.x * c.x + den, 0.0))
-    sy = ti.sqrt(ti.max(c.y * c.y + den, 0.0))
-    kx0 = (c.x * c.z - r * sx) / den
-    kx1 = (c.x * c.z + r * sx) / den
-    ky0 = (c.y * c.z - r * sy) / den
-    ky1 = (c.y * c.z + r * sy) / den
     fx0 = ti.math.clamp(fc[1] + fc[0] * kx0, -1.0, wh[0] + 1.0)
     fx1 = ti.math.clamp(fc[1] + fc[0] * kx1, -1.0, wh[0] + 1.0)
     fy0 = ti.math.clamp(fc[2] - fc[0] * ky1, -1.0, wh[1] + 1.0)
@@ -101,14 +93,27 @@ def _bbox(cam: ti.template(), c: ti.math.vec3, r: ti.f32) -> ti.math.ivec4:
 
 
 @ti.func
+def _bbox(cam: ti.template(), c: ti.math.vec3, r: ti.f32) -> ti.math.ivec4:
+    """Pixel bounding box [x0, x1) x [y0, y1) of the sphere's projection, exact: planes x = k z
+    through the eye tangent to the sphere satisfy k^2 (cz^2 - r^2) - 2 k cx cz + cx^2 - r^2 = 0.
+    Requires cz > r."""
+    den = c.z * c.z - r * r
+    sx = ti.sqrt(ti.max(c.x * c.x + den, 0.0))
+    sy = ti.sqrt(ti.max(c.y * c.y + den, 0.0))
+    kx0 = (c.x * c.z - r * sx) / den
+    kx1 = (c.x * c.z + r * sx) / den
+    ky0 = (c.y * c.z - r * sy) / den
+    ky1 = (c.y * c.z + r * sy) / den
+    return _bbox_from_slopes(cam, kx0, kx1, ky0, ky1)
+
+
+@ti.func
 def _bbox_ellipsoid(cam: ti.template(), c: ti.math.vec3, S: ti.math.mat3) -> ti.math.ivec4:
     """As :func:`_bbox` for the ellipsoid {p : (p - c)^T S^-1 (p - c) <= 1} (eye space, S the
     symmetric shape matrix R diag(a^2) R^T): a plane through the eye with normal n is tangent where
     (n.c)^2 = n^T S n (the dual quadric), so the planes x = k z satisfy
     k^2 (cz^2 - Szz) - 2 k (cx cz - Sxz) + cx^2 - Sxx = 0. S = r^2 I gives :func:`_bbox`.
     Requires cz > sqrt(Szz)."""
-    fc = cam[4]
-    wh = cam[5]
     den = c.z * c.z - S[2, 2]
     bx = c.x * c.z - S[0, 2]
     by = c.y * c.z - S[1, 2]
@@ -118,16 +123,7 @@ def _bbox_ellipsoid(cam: ti.template(), c: ti.math.vec3, S: ti.math.mat3) -> ti.
     kx1 = (bx + sx) / den
     ky0 = (by - sy) / den
     ky1 = (by + sy) / den
-    fx0 = ti.math.clamp(fc[1] + fc[0] * kx0, -1.0, wh[0] + 1.0)
-    fx1 = ti.math.clamp(fc[1] + fc[0] * kx1, -1.0, wh[0] + 1.0)
-    fy0 = ti.math.clamp(fc[2] - fc[0] * ky1, -1.0, wh[1] + 1.0)
-    fy1 = ti.math.clamp(fc[2] - fc[0] * ky0, -1.0, wh[1] + 1.0)
-    w = ti.cast(wh[0], ti.i32)
-    h = ti.cast(wh[1], ti.i32)
-    return ti.math.ivec4(ti.max(0, ti.cast(ti.floor(fx0), ti.i32)),
-                         ti.min(w, ti.cast(ti.floor(fx1), ti.i32) + 1),
-                         ti.max(0, ti.cast(ti.floor(fy0), ti.i32)),
-                         ti.min(h, ti.cast(ti.floor(fy1), ti.i32) + 1))
+    return _bbox_from_slopes(cam, kx0, kx1, ky0, ky1)
 
 
 @ti.func
