@@ -123,6 +123,7 @@ class Adaptivity:
         # per-frame scratch
         self.tgt = ti.field(ti.i32, c)           # clamped target level
         self.ksplit = ti.field(ti.i32, c)        # levels this particle descends this frame
+        self.fitq = ti.field(ti.i32, c)          # body diagonal of a fitted 1-level split (-1: random)
         self.state = ti.field(ti.i32, c)         # merge state (OPEN, MATCHED, ...)
         self.best = ti.field(ti.i32, c)          # proposed partner (index) or -1
         self.partner = ti.field(ti.i32, c)
@@ -310,8 +311,11 @@ class Adaptivity:
         if want == 0:
             return n
         free = self.capacity - n
-        self._k_split_apply(n, free, p.next_pid, self.frame, self.cfg.seed, nb.nbr, nb.n_nbr,
-                            use_nbr * int(self.cfg.fit_split), 1.0 / self.table.rest_density)
+        # the fit reads the neighbours' positions before any particle is replaced by its child
+        # (in one kernel the result would depend on the threads' order: not reproducible)
+        self._k_split_fit(n, self.frame, self.cfg.seed, nb.nbr, nb.n_nbr,
+                          use_nbr * int(self.cfg.fit_split), 1.0 / self.table.rest_density)
+        self._k_split_apply(n, free, p.next_pid, self.frame, self.cfg.seed)
         added = int(self._ctr[C_CHILDREN])
         refused = int(self._ctr[C_REFUSED])
         if refused and not self._warned_capacity:
@@ -460,8 +464,7 @@ class Adaptivity:
             self.scan.count[i] = (1 << k) - 1   # slots needed beyond the parent's own
 
     @ti.kernel
-    def _k_split_apply(self, n: ti.i32, free: ti.i32, pid0: ti.i32, frame: ti.i32, seed: ti.i32,
-                       nbr: ti.template(), n_nbr: ti.template(), fit: ti.i32, inv_rho0: ti.f32):
+    def _k_split_apply(self, n: ti.i32, free: ti.i32, pid0: ti.i32, frame: ti.i32, seed: ti.i32):
         for i in range(n):
             k = self.ksplit[i]
             if k > 0:
@@ -474,20 +477,14 @@ class Adaptivity:
                 else:
                     ti.atomic_add(self._ctr[C_SPLIT], 1)
                     ti.atomic_add(self._ctr[C_CHILDREN], extra)
-                    self._split_one(i, k, n + off, pid0 + off, frame, seed, nbr, n_nbr, fit, inv_rho0)
+                    self._split_one(i, k, n + off, pid0 + off, frame, seed)
 
     @ti.func
-    def _split_one(self, i, k, slot0, pid_base, frame, seed, nbr: ti.template(), n_nbr: ti.template(), fit,
-                   inv_rho0):
-        L = self.p.level[i]
-        x0 = self.p.x[i]
-        v0 = self.p.v[i]
+    def _diagonals(self, i, frame, seed):
+        """Alg. 1 l. 4: random diagonals of the circumscribing cube, one per split depth and all
+        different (an ordered choice of k of the 4 body diagonals; k <= 3). Independent
+        choices per node would let grandchildren overlap (adaptivity-split-geometry.md)."""
         pid = self.p.pid[i]
-        c0 = self.carry[i]
-        ref0 = self.ref[i]
-        # Alg. 1 l. 4: random diagonals of the circumscribing cube, one per split depth and all
-        # different (an ordered choice of k of the 4 body diagonals; k <= 3). Independent
-        # choices per node would let grandchildren overlap (adaptivity-split-geometry.md).
         hs = _mix32(ti.cast(pid, ti.u32) ^ _mix32(ti.cast(frame, ti.u32) * ti.u32(0x9E3779B9)
                                                  ^ _mix32(ti.cast(seed, ti.u32) + ti.u32(0x632BE5AB))))
         d0 = ti.cast(hs % ti.u32(4), ti.i32)
@@ -501,42 +498,66 @@ class Adaptivity:
             d2 += 1
         if d2 >= hi2:
             d2 += 1
+        return d0, d1, d2
+
+    @ti.kernel
+    def _k_split_fit(self, n: ti.i32, frame: ti.i32, seed: ti.i32, nbr: ti.template(), n_nbr: ti.template(),
+                     fit: ti.i32, inv_rho0: ti.f32):
+        """For each 1-level split, the body diagonal whose two children read the density closest
+        to the constraint the parent read (ties: the random one first); -1 = keep the random
+        one. Reads only, so the choice does not depend on which splits ran first."""
+        for i in range(n):
+            self.fitq[i] = -1
+            if fit != 0 and self.ksplit[i] == 1:
+                d0, _d1, _d2 = self._diagonals(i, frame, seed)
+                x0 = self.p.x[i]
+                ref0 = self.ref[i]
+                Lc = self.p.level[i] - 1
+                best = 3.0e38
+                bq = d0
+                mcf = self.lv_m[Lc]
+                hcf = self.lv_h[Lc]
+                ihc = 1.0 / hcf
+                rcf = self.lv_r[Lc]
+                base = mcf * CUBIC * ihc * ihc * ihc      # self
+                w_sib, _g = density_terms_ti(ti.Vector([2.0 * rcf, 0.0, 0.0]), 4.0 * rcf * rcf, ihc)
+                base += mcf * w_sib                        # the sibling, 2 r_child away
+                for t in range(4):
+                    q = (d0 + t) % 4
+                    u = _diagonal(q)
+                    e = 0.0
+                    for side in ti.static((-1.0, 1.0)):
+                        xc = x0 + side * rcf * u
+                        rho = base
+                        for kk in range(n_nbr[i]):
+                            j = nbr[i, kk]
+                            dd = xc - self.p.x[j]
+                            ih = density_pair_ih(hcf, ihc, self.p.h[j])
+                            w, _gg = density_terms_ti(dd, dd.dot(dd), ih)
+                            rho += self.p.m[j] * w
+                        if ti.static(self._has_boundary):
+                            rb, _gb = self.boundary.density(xc, hcf, 1.0 / inv_rho0, self.boundary.n_planes,
+                                                            self.boundary.n_boxes)
+                            rho += rb
+                        c = rho * inv_rho0 - 1.0 - ref0
+                        e += c * c
+                    if e < best:
+                        best = e
+                        bq = q
+                self.fitq[i] = bq
+
+    @ti.func
+    def _split_one(self, i, k, slot0, pid_base, frame, seed):
+        L = self.p.level[i]
+        x0 = self.p.x[i]
+        v0 = self.p.v[i]
+        pid = self.p.pid[i]
+        c0 = self.carry[i]
+        ref0 = self.ref[i]
+        d0, d1, d2 = self._diagonals(i, frame, seed)
         Lc = L - k
-        if fit != 0 and k == 1:
-            # of the 4 body diagonals, the one whose two children read the density closest to
-            # the constraint the parent read (ties: the random one first)
-            best = 3.0e38
-            bq = d0
-            mcf = self.lv_m[Lc]
-            hcf = self.lv_h[Lc]
-            ihc = 1.0 / hcf
-            rcf = self.lv_r[Lc]
-            base = mcf * CUBIC * ihc * ihc * ihc      # self
-            w_sib, _g = density_terms_ti(ti.Vector([2.0 * rcf, 0.0, 0.0]), 4.0 * rcf * rcf, ihc)
-            base += mcf * w_sib                        # the sibling, 2 r_child away
-            for t in range(4):
-                q = (d0 + t) % 4
-                u = _diagonal(q)
-                e = 0.0
-                for side in ti.static((-1.0, 1.0)):
-                    xc = x0 + side * rcf * u
-                    rho = base
-                    for kk in range(n_nbr[i]):
-                        j = nbr[i, kk]
-                        dd = xc - self.p.x[j]
-                        ih = density_pair_ih(hcf, ihc, self.p.h[j])
-                        w, _gg = density_terms_ti(dd, dd.dot(dd), ih)
-                        rho += self.p.m[j] * w
-                    if ti.static(self._has_boundary):
-                        rb, _gb = self.boundary.density(xc, hcf, 1.0 / inv_rho0, self.boundary.n_planes,
-                                                        self.boundary.n_boxes)
-                        rho += rb
-                    c = rho * inv_rho0 - 1.0 - ref0
-                    e += c * c
-                if e < best:
-                    best = e
-                    bq = q
-            d0 = bq
+        if self.fitq[i] >= 0:
+            d0 = self.fitq[i]
         u0 = _diagonal(d0)
         u1 = _diagonal(d1)
         u2 = _diagonal(d2)
