@@ -3,17 +3,24 @@ import os
 import numpy as np
 import pytest
 
-os.environ.setdefault("VIPFLUID_THREADS", "2")
+# Under pytest-xdist (make test runs two workers) each worker gets one of the two cores.
+os.environ.setdefault("VIPFLUID_THREADS", "1" if os.environ.get("PYTEST_XDIST_WORKER") else "2")
+# The suite's time is mostly kernel compilation: skip Taichi's advanced IR passes (same values,
+# about a third less compile time; docs/decisions/test-suite-time.md). Inherited by the CLI
+# subprocesses the tests start.
+os.environ.setdefault("VIPFLUID_FAST_COMPILE", "1")
 
 
 @pytest.fixture(scope="module", autouse=True)
-def taichi_cpu():
+def taichi_cpu(request):
     """A fresh Taichi runtime for every test module: the suite builds a few hundred
     simulations, and one runtime accumulating all their fields crashed (a segfault in
-    to_numpy) once the adaptive methods carried more per-particle state."""
+    to_numpy) once the adaptive methods carried more per-particle state. A module that sets
+    ``TAICHI_THREADS`` gets that many threads even under an xdist worker (bit-for-bit tests
+    that must see thread-order races)."""
     from vipfluid import backend
     backend.reset()
-    backend.init("cpu")
+    backend.init("cpu", threads=getattr(request.module, "TAICHI_THREADS", None))
     yield
 
 

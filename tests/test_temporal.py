@@ -9,6 +9,10 @@ from vipfluid.config import ConfigError
 from vipfluid.temporal import FrameRateWindow, TemporalConfig, beta, contour_mu, tau
 from vipfluid.temporal.importance import activation_probability, cell_importance, sample_active
 
+# two threads even under an xdist worker: the bit-for-bit test below is what caught a
+# thread-order race in the split fit (tests/conftest.py)
+TAICHI_THREADS = 2
+
 
 def test_beta_matches_the_papers_worked_values():
     assert round(beta(-1.0), 2) == 0.96 and round(beta(-10.0), 2) == 0.67

@@ -20,6 +20,9 @@ def init(arch: str = "cpu", *, threads: int | None = None, debug: bool = False, 
     """Initialise Taichi on ``arch`` (cpu|cuda|vulkan|auto) once; return the arch actually used.
 
     ``threads`` caps CPU threads (default: ``VIPFLUID_THREADS`` or all cores).
+    ``VIPFLUID_FAST_COMPILE=1`` turns off Taichi's advanced IR optimisation: kernels compile
+    about a third faster and compute the same values (the test suite sets it; measured in
+    docs/decisions/test-suite-time.md).
     ``auto`` tries CUDA, then Vulkan, then falls back to CPU.
     """
     global _current
@@ -35,6 +38,8 @@ def init(arch: str = "cpu", *, threads: int | None = None, debug: bool = False, 
                   log_level=ti.ERROR if quiet else ti.INFO, offline_cache=True)
     if threads:
         kwargs["cpu_max_num_threads"] = int(threads)
+    if os.environ.get("VIPFLUID_FAST_COMPILE", "") not in ("", "0"):
+        kwargs["advanced_optimization"] = False
     tried = {"cpu": [ti.cpu], "cuda": [ti.cuda], "vulkan": [ti.vulkan],
              "auto": [ti.cuda, ti.vulkan, ti.cpu]}[arch]
     for a in tried:
