@@ -188,7 +188,8 @@ class Simulation:
         self.camera = camera_for(sc, w, h)
         self.gaze = gaze_from_spec(self.gaze_spec, self.camera)
         # the G-buffer of the previous frame feeds the saliency model (Fig. 2); "normal" mode skips shading
-        self.gbuf = renderer_for(sc, "normal", False, w, h, N, share_buffers=False)   # the saliency G-buffer (public: scripts/figures.py)
+        # (public: scripts/figures.py); depth and normals only, no thickness or shading pass
+        self.gbuf = renderer_for(sc, "normal", False, w, h, N, share_buffers=False, gbuffer_only=True)
         lo, hi = sc.domain.min, sc.domain.max
         self.saliency = SaliencyModel(validate(SaliencyConfig, {"n_levels": N, **saliency_cfg}, "saliency"),
                                       self.capacity, lo, hi, self.table)

@@ -96,6 +96,7 @@ class _PixelBuffers:
         self.diffuse_fixed = ti.field(i32, shape=(H, W))      # diffuse coverage, fixed point
         self.dummy_mat = ti.Matrix.field(3, 3, f32, shape=1)   # ellipsoid args of the sphere path
         self.owner = None                                       # id of the Renderer that uploaded
+        self.env_key = None                                     # (renderer id, camera) of env_depth/env_color
 
 
 class _ParticleBuffers:
@@ -360,9 +361,16 @@ class Renderer:
 
     def _render_eye(self, e, eye_pos, n, xf, rf, lf, sf, gaze, T, ell) -> None:
         s, cam, g, b = self.settings, self.camera, self.gbuffer, self._b
-        b.cam.from_numpy(cam.uniforms(eye_pos))
+        uni = cam.uniforms(eye_pos)
+        b.cam.from_numpy(uni)
         t0 = time.perf_counter()
-        K._kernel_environment(b.cam, b.envp, b.boxes, b.env_depth, b.env_color)
+        # the environment (floor, sky, boxes) depends only on this renderer's static scene and
+        # this eye's camera: drawn again only when either changed (or another renderer drew
+        # into these buffers); a static camera draws it once
+        key = (id(self), uni.tobytes())
+        if b.env_key != key:
+            K._kernel_environment(b.cam, b.envp, b.boxes, b.env_depth, b.env_color)
+            b.env_key = key
         self._sync()
         T["environment"] += self._ms(t0)
 
@@ -375,10 +383,13 @@ class Renderer:
         T["depth"] += self._ms(t0)
 
         t0 = time.perf_counter()
-        K._kernel_splat_thickness(n, aniso, b.cam, xc, rf, eM, eS, b.env_depth, b.thick_fixed)
+        if not s.gbuffer_only:
+            K._kernel_splat_thickness(n, aniso, b.cam, xc, rf, eM, eS, b.env_depth, b.thick_fixed)
         K._kernel_resolve(b.depth_bits, b.id_min, b.thick_fixed,
                           g.depth_raw, g.particle_id, b.thick_raw)
-        if s.thickness_blur_ratio > 0:
+        if s.gbuffer_only:
+            pass
+        elif s.thickness_blur_ratio > 0:
             K._kernel_blur_thickness(0, s.thickness_blur_ratio, s.max_filter_px, b.cam, rf,
                                      g.particle_id, g.depth_raw, b.thick_raw, b.tmp)
             K._kernel_blur_thickness(1, s.thickness_blur_ratio, s.max_filter_px, b.cam, rf,
@@ -398,6 +409,8 @@ class Renderer:
         self._sync()
         T["normal"] += self._ms(t0)
 
+        if s.gbuffer_only:
+            return
         t0 = time.perf_counter()
         auto = self._stats_pass(n, sf)
         d_lo, d_hi = s.depth_range or (0.0, 1.0)

@@ -54,6 +54,9 @@ class RenderSettings(BaseModel):
 
     mode: Literal["shaded", "depth", "normal", "thickness", "level", "scalar"] = "shaded"
     stereo: bool = False
+    # only the G-buffer the saliency model reads (depth, smoothed depth, normals, particle id):
+    # no thickness and no shading pass, ``image`` is left as it was (Simulation.gbuf)
+    gbuffer_only: bool = False
     ipd: float = Field(0.064, gt=0.0, le=1.0)            # interpupillary distance (m)
 
     # depth smoothing

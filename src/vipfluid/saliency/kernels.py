@@ -128,10 +128,13 @@ def _kernel_temporal(n: ti.i32, support: ti.f32, eps_rho: ti.f32, eps_v: ti.f32,
         fx, fy, fz, ix, iy, iz = query_cell(p, ox, oy, oz, inv, R, nx, ny, nz)
         grho = ti.math.vec3(0.0, 0.0, 0.0)
         gv = ti.math.mat3(0.0)
+        # only the cells of a row within this particle's own support (cells fit the largest)
+        xlo = ti.max(ti.cast(ti.floor(fx - Hs * inv), ti.i32), ix - R)
+        xhi = ti.min(ti.cast(ti.floor(fx + Hs * inv), ti.i32), ix + R)
         for dz, dy in ti.static(ti.ndrange((-R, R + 1), (-R, R + 1))):
             if row_gap2(fy, fz, iy, iz, dy, dz, cs) < Hs * Hs:
-                row = ((iz + dz) * ny + (iy + dy)) * nx + ix
-                for k in range(start_in[row - R], start_in[row + R + 1]):
+                row = ((iz + dz) * ny + (iy + dy)) * nx
+                for k in range(start_in[row + xlo], start_in[row + xhi + 1]):
                     j = order_in[k]
                     xij = p - x_in[j]
                     r2 = xij.norm_sqr()

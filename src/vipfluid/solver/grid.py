@@ -16,7 +16,7 @@ import math
 import numpy as np
 import taichi as ti
 
-from .kernels import pair_reach_np, pair_reach_ti
+from .kernels import PAIR_EXP, pair_reach_np, pair_reach_ti
 from .scan import SCAN_BLOCK, BlockScan
 
 
@@ -62,6 +62,7 @@ class NeighborGrid:
         self.capacity = int(capacity)
         self.max_neighbors = int(max_neighbors)
         self._all = None                          # all-ones mask for build() without one
+        self._hq = self._ihq = None               # h^±a for build() without them
         self.lo = np.asarray(lo, dtype=np.float64)
         self.hi = np.asarray(hi, dtype=np.float64)
         self.min_cell_size = float(min(cell_size, min_cell_size or cell_size))
@@ -156,15 +157,17 @@ class NeighborGrid:
             self.order[d] = i
 
     # ------------------------------------------------------------------ neighbour lists
-    def build(self, pos, h, n: int, active=None) -> int:
+    def build(self, pos, h, n: int, active=None, hq=None, ihq=None) -> int:
         """Neighbour lists of sorted particles: all j != i with |x_ij| < max(h_ij, h_ji) (the pair
         reach of kernels.py, h_i when equal), for the
         particles with ``active[i] != 0`` (an i32 field, default all; the others get an empty
         list but are still found as neighbours: Alg. 3's inactive particles).
 
         Requires ``pos`` sorted by the last :meth:`sort` (i.e. after the gather) and
-        ``h.max() <= cell_size``. Returns the largest neighbour count (> max_neighbors means
-        some neighbours were dropped).
+        ``h.max() <= cell_size``. ``hq`` / ``ihq``: h^a and h^-a per particle (a =
+        kernels.PAIR_EXP; the solver keeps them), so a mixed pair's reach costs two products,
+        not a pow; computed here when not given. Returns the largest neighbour count
+        (> max_neighbors means some neighbours were dropped).
         """
         o = self.origin.astype(np.float32)
         nx, ny, nz = self.dims
@@ -174,12 +177,26 @@ class NeighborGrid:
                 self._all = ti.field(ti.i32, self.capacity)
                 self._all.fill(1)
             active = self._all
-        self._k_build(pos, h, active, n, o[0], o[1], o[2], 1.0 / self.cell_size, nx, ny, nz)
+        if hq is None:
+            if self._hq is None:
+                self._hq = ti.field(ti.f32, self.capacity)
+                self._ihq = ti.field(ti.f32, self.capacity)
+            self._k_hpow(h, n)
+            hq, ihq = self._hq, self._ihq
+        self._k_build(pos, h, hq, ihq, active, n, o[0], o[1], o[2], 1.0 / self.cell_size, nx, ny, nz)
         self._k_max_raw(n, (n + SCAN_BLOCK - 1) // SCAN_BLOCK)
         return int(self.overflow[None])
 
     @ti.kernel
-    def _k_build(self, pos: ti.template(), h: ti.template(), active: ti.template(), n: ti.i32, ox: ti.f32,
+    def _k_hpow(self, h: ti.template(), n: ti.i32):
+        for i in range(n):
+            q = ti.pow(h[i], PAIR_EXP)
+            self._hq[i] = q
+            self._ihq[i] = 1.0 / q
+
+    @ti.kernel
+    def _k_build(self, pos: ti.template(), h: ti.template(), hq: ti.template(), ihq: ti.template(),
+                 active: ti.template(), n: ti.i32, ox: ti.f32,
                  oy: ti.f32, oz: ti.f32, inv: ti.f32, nx: ti.i32, ny: ti.i32, nz: ti.i32):
         K = ti.static(self.max_neighbors)
         R = ti.static(self.reach)
@@ -189,20 +206,38 @@ class NeighborGrid:
             p = pos[i]
             hi = h[i]
             fx, fy, fz, ix, iy, iz = query_cell(p, ox, oy, oz, inv, R, nx, ny, nz)
+            # the farthest any j can reach i: its pair reach with the largest support the
+            # cells allow (monotone in h_j), so a fine particle among coarse ones scans only
+            # the rows and cells within that, not within h_max (benchmarks/NOTES.md §8)
+            ri = hi
+            if hmax > hi:
+                ri = pair_reach_ti(hi, hmax)
+            ri2 = ri * ri
+            xlo = ti.max(ti.cast(ti.floor(fx - ri * inv), ti.i32), ix - R)
+            xhi = ti.min(ti.cast(ti.floor(fx + ri * inv), ti.i32), ix + R)
+            hqi = hq[i]
+            ihqi = ihq[i]
             cnt = 0
             on = active[i] != 0
             for dz, dy in ti.static(ti.ndrange((-R, R + 1), (-R, R + 1))):
-                # skip rows that lie entirely beyond the largest support
-                if on and row_gap2(fy, fz, iy, iz, dy, dz, cs) < hmax * hmax:
-                    row = ((iz + dz) * ny + (iy + dy)) * nx + ix
-                    for j in range(self.start[row - R], self.start[row + R + 1]):
+                # skip rows that lie entirely beyond i's largest reach
+                if on and row_gap2(fy, fz, iy, iz, dy, dz, cs) < ri2:
+                    row = ((iz + dz) * ny + (iy + dy)) * nx
+                    for j in range(self.start[row + xlo], self.start[row + xhi + 1]):
                         if j != i:
                             d = p - pos[j]
-                            hij = pair_reach_ti(hi, h[j])
-                            if d.dot(d) < hij * hij:
-                                if cnt < K:
-                                    self.nbr[i, cnt] = j
-                                cnt += 1
+                            d2 = d.dot(d)
+                            if d2 < ri2:
+                                hj = h[j]
+                                hij = hi                  # pair_reach_ti without its pow
+                                if hj > hi:
+                                    hij = hj * hqi * ihq[j]
+                                elif hj < hi:
+                                    hij = hi * hq[j] * ihqi
+                                if d2 < hij * hij:
+                                    if cnt < K:
+                                        self.nbr[i, cnt] = j
+                                    cnt += 1
             self.n_nbr[i] = ti.min(cnt, K)
             self.n_raw[i] = cnt
 

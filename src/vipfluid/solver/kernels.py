@@ -112,6 +112,17 @@ def density_pair_ih(hi: ti.f32, ihi: ti.f32, hj: ti.f32) -> ti.f32:
 
 
 @ti.func
+def density_pair_ih_q(hi: ti.f32, ihi: ti.f32, hj: ti.f32, hqi: ti.f32, ihqj: ti.f32) -> ti.f32:
+    """:func:`density_pair_ih` from the particles' h^a (``hqi``, of i) and h^-a (``ihqj``, of j):
+    (1/h_i) h_i^a h_j^-a, two products instead of a pow (the same formula from j's side gives
+    the same bits, so the per-constraint gradients stay exactly opposite)."""
+    ih = ihi
+    if hj != hi:
+        ih = ihi * hqi * ihqj
+    return ih
+
+
+@ti.func
 def pair_reach_ti(hi: ti.f32, hj: ti.f32) -> ti.f32:
     """Neighbour-list radius of a pair: max(h_ij, h_ji) = h_max^(1-a) h_min^a (>= (h_i + h_j)/2)."""
     r = hi

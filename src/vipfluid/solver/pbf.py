@@ -36,7 +36,7 @@ import taichi as ti
 from ..config import SolverConfig
 from .boundary import Boundary
 from .grid import NeighborGrid, cell_size_for
-from .kernels import (CUBIC, cubic_np, density_pair_ih, density_terms_ti, inv_pair_support, pair_terms_ti,
+from .kernels import (CUBIC, PAIR_EXP, cubic_np, density_pair_ih_q, density_terms_ti, inv_pair_support, pair_terms_ti,
                       spiky_grad_np)
 from .particles import LevelTable, Particles
 
@@ -118,12 +118,17 @@ class PBFSolver:
         self.active.fill(1)
         self.n_inactive = 0           # host count of inactive particles (0: plain PBF)
         self.passive = None           # object with splat(n, ...) and a ti.func sample(x, level)
-        # reorder scratch
-        self._sx = ti.Vector.field(3, ti.f32, c); self._sv = ti.Vector.field(3, ti.f32, c)
-        self._sxp = ti.Vector.field(3, ti.f32, c)
-        self._sm = ti.field(ti.f32, c); self._sr = ti.field(ti.f32, c); self._sh = ti.field(ti.f32, c)
-        self._sl = ti.field(ti.i32, c); self._sp = ti.field(ti.i32, c); self._sa = ti.field(ti.i32, c)
-        self._so = ti.field(ti.f32, c)
+        # h_i^a and h_i^-a of the pair support h_ij = h_i^(1-a) h_j^a (kernels.PAIR_EXP), per
+        # particle after each sort: a pair needs two products, not a pow (benchmarks/NOTES.md §8)
+        self.hq = ti.field(ti.f32, c)
+        self.ihq = ti.field(ti.f32, c)
+        # every per-particle field the spatial sort moves, each with its scratch copy: one list,
+        # so a field added here (or by follow_sort) cannot be left behind by the sort
+        self._sorted: list = []
+        self._sort_compiled = False
+        for f in (self.p.x, self.p.v, self.xp, self.p.m, self.p.r, self.p.h, self.p.level, self.p.pid, self.active, self.rho_off, self.wabs,
+                  self.xsph_boost):
+            self.follow_sort(f)
         nb = (c + RED_BLOCK - 1) // RED_BLOCK
         self._red_a = ti.field(ti.f32, nb); self._red_b = ti.field(ti.f32, nb)
         # sinks
@@ -175,12 +180,11 @@ class PBFSolver:
         n_alive = self.grid.sort(self.xp, self.alive, n, stable=self.stable_sort)
         for hook in self.reorder_hooks:   # per-particle state owned elsewhere moves with the sort
             hook(self.grid.order, n)
-        self._k_gather(n)
-        self._k_scatter_back(n)
+        self._reorder(n)
         removed = n - n_alive
         p.n = n = n_alive
         self._tick("sort")
-        max_nbr = self.grid.build(self.xp, p.h, n, self.active)
+        max_nbr = self.grid.build(self.xp, p.h, n, self.active, self.hq, self.ihq)
         self._tick("neighbours")
         n_solved = max(n - self.n_inactive, 1)
         rho0 = self.table.rest_density
@@ -230,9 +234,8 @@ class PBFSolver:
         self.grid.sort(self.xp, self.alive, n, stable=self.stable_sort)
         for hook in self.reorder_hooks:
             hook(self.grid.order, n)
-        self._k_gather(n)
-        self._k_scatter_back(n)
-        self.grid.build(self.xp, p.h, n)
+        self._reorder(n)
+        self.grid.build(self.xp, p.h, n, None, self.hq, self.ihq)
         self._k_lambda(n, self.table.rest_density, self.s_ref0, self.h0, self.cfg.relaxation, self.b.n_planes,
                        self.b.n_boxes)
         self._k_commit_positions(n)
@@ -377,24 +380,42 @@ class PBFSolver:
             self.p.v[i] = v
             self.xp[i] = x + dt * v
 
+    def follow_sort(self, field) -> None:
+        """Register a per-particle field (capacity-long) that the spatial sort must move with
+        the particles. Before the first step only: the sort kernels are compiled with the list."""
+        if self._sort_compiled:
+            raise RuntimeError("follow_sort: the sort kernels are already compiled; register fields before the first step")
+        c = self.p.capacity
+        if field.shape != (c,):
+            raise ValueError(f"follow_sort: expected a field of shape ({c},), got {field.shape}")
+        if isinstance(field, ti.MatrixField):
+            scratch = ti.Matrix.field(field.n, field.m, field.dtype, c) if field.m > 1 else \
+                ti.Vector.field(field.n, field.dtype, c)
+        else:
+            scratch = ti.field(field.dtype, c)
+        self._sorted.append((field, scratch))
+
+    def _reorder(self, n: int) -> None:
+        """Apply the grid's new order to every registered field, then compute h^±a."""
+        self._sort_compiled = True
+        self._k_gather(n)
+        self._k_scatter_back(n)
+
     @ti.kernel
     def _k_gather(self, n: ti.i32):
         for i in range(n):
             o = self.grid.order[i]
-            self._sx[i] = self.p.x[o]; self._sv[i] = self.p.v[o]; self._sxp[i] = self.xp[o]
-            self._sm[i] = self.p.m[o]; self._sr[i] = self.p.r[o]; self._sh[i] = self.p.h[o]
-            self._sl[i] = self.p.level[o]; self._sp[i] = self.p.pid[o]; self._sa[i] = self.active[o]
-            self._so[i] = self.rho_off[o]
-            self.lam[i] = self.wabs[o]  # λ is free until the first λ pass: use it as scratch
+            for f, sc in ti.static(self._sorted):
+                sc[i] = f[o]
 
     @ti.kernel
     def _k_scatter_back(self, n: ti.i32):
         for i in range(n):
-            self.p.x[i] = self._sx[i]; self.p.v[i] = self._sv[i]; self.xp[i] = self._sxp[i]
-            self.p.m[i] = self._sm[i]; self.p.r[i] = self._sr[i]; self.p.h[i] = self._sh[i]
-            self.p.level[i] = self._sl[i]; self.p.pid[i] = self._sp[i]; self.active[i] = self._sa[i]
-            self.rho_off[i] = self._so[i]
-            self.wabs[i] = self.lam[i]
+            for f, sc in ti.static(self._sorted):
+                f[i] = sc[i]
+            q = ti.pow(self.p.h[i], PAIR_EXP)
+            self.hq[i] = q
+            self.ihq[i] = 1.0 / q
 
     @ti.kernel
     def _k_lambda(self, n: ti.i32, rho0: ti.f32, s_ref0: ti.f32, h0: ti.f32, relax: ti.f32,
@@ -409,6 +430,7 @@ class PBFSolver:
             xi = self.xp[i]
             hi = self.p.h[i]
             ihi = 1.0 / hi
+            hqi = self.hq[i]
             mi = self.p.m[i]
             rho = mi * CUBIC * ihi * ihi * ihi
             gi = ti.Vector([0.0, 0.0, 0.0])
@@ -417,7 +439,7 @@ class PBFSolver:
                 j = self.grid.nbr[i, k]
                 d = xi - self.xp[j]
                 r2 = d.dot(d)
-                ih = density_pair_ih(hi, ihi, self.p.h[j])
+                ih = density_pair_ih_q(hi, ihi, self.p.h[j], hqi, self.ihq[j])
                 mj = self.p.m[j]
                 w, gw = density_terms_ti(d, r2, ih)
                 rho += mj * w
@@ -446,6 +468,8 @@ class PBFSolver:
             xi = self.xp[i]
             hi = self.p.h[i]
             ihi = 1.0 / hi
+            hqi = self.hq[i]
+            ihqi = self.ihq[i]
             mi = self.p.m[i]
             li = self.lam[i]
             acc = ti.Vector([0.0, 0.0, 0.0])
@@ -455,14 +479,14 @@ class PBFSolver:
                 r2 = d.dot(d)
                 hj = self.p.h[j]
                 mj = self.p.m[j]
-                ih = density_pair_ih(hi, ihi, hj)
+                ih = density_pair_ih_q(hi, ihi, hj, hqi, self.ihq[j])
                 _w, gw = density_terms_ti(d, r2, ih)     # ∇_i W(x_ij, h_ij): constraint i
                 gj = gw                                 # ∇_i W(x_ij, h_ji): constraint j
                 gs = gw                                 # symmetric pair gradient for s_corr
                 ihs = ihi
                 if hj != hi:
                     ihj = 1.0 / hj
-                    _wj, gj = density_terms_ti(d, r2, density_pair_ih(hj, ihj, hi))
+                    _wj, gj = density_terms_ti(d, r2, density_pair_ih_q(hj, ihj, hi, self.hq[j], ihqi))
                     gs = 0.5 * (gw + gj)
                     ihs = inv_pair_support(hi, ihi, hj)
                 sq = ti.max(1.0 - r2 * ihs * ihs, 0.0)
