@@ -202,6 +202,12 @@ class Simulation:
         self.adapt.follow(self.solver.wabs)
         self.adapt.follow(self.solver.rho_off)
         self.adapt.follow(self.solver.xsph_boost)
+        if self.method.policy == "vip" and self.adapt.cfg.saliency_every > 1:
+            # between two evaluations each particle keeps its saliency (children inherit it,
+            # a merge averages it, an emitted particle starts at 0 until the next evaluation)
+            self.solver.follow_sort(self.saliency.s, zero_on_emit=True)
+            self.adapt.follow(self.saliency.s)
+        self._last_eval = None        # frame of the last saliency evaluation
         self.solver.reorder_hooks.append(self.adapt.reorder)
         self._target = ti.field(ti.i32, self.capacity)
         if self.method.temporal:
@@ -235,9 +241,15 @@ class Simulation:
             self.solver.capture_reference(self.adapt.ref)
         lap("density")
         gs = self.gaze.sample(self.time, self.camera)
-        self._targets(gs, hysteresis=True, lap=lap)
+        k = self.adapt.cfg.saliency_every
+        fresh = (self.method.policy != "vip" or self._last_eval is None
+                 or not 0 <= self.frame - self._last_eval < k)     # (a restored earlier frame: evaluate)
+        self._targets(gs, hysteresis=True, lap=lap, evaluate=fresh)
+        if fresh:
+            self._last_eval = self.frame
         out = dict(self.last_targets)
-        self._emit_levels()
+        if fresh:        # the layers' targets are only fresh right after an evaluation
+            self._emit_levels()
         lap("target")
         st = self.adapt.update(self._target, n, neighbors=self.solver.grid)
         lap("split_merge")
@@ -273,18 +285,23 @@ class Simulation:
             if mask.any():
                 e.set_level(int(np.round(np.median(tgt[mask]))))
 
-    def _targets(self, gs, hysteresis: bool, lap=lambda name: None):
+    def _targets(self, gs, hysteresis: bool, lap=lambda name: None, evaluate: bool = True):
         """Target levels of the live particles into ``_target`` (returned): Eq. 9 from the
         saliency (vip, with the coarsening hysteresis) or the fovea (fovfluid). ``lap`` times
-        the phases; the saliency statistics are left in ``last_targets``."""
+        the phases; the saliency statistics are left in ``last_targets``. ``evaluate=False``
+        (vip, between two evaluations, ``saliency_every``): Eq. 9 from the saliency each
+        particle carries, no G-buffer and no saliency pass."""
         p = self.particles
         n = p.n
         out: dict = {}
         if self.method.policy == "vip":
-            self.gbuf.render_fields(p.x, p.r, n=n, level=p.level)
-            lap("gbuffer")
-            out = self.saliency.compute(p, n, self.solver.rho, self.gbuf.gbuffer, self.camera, gs)
-            lap("saliency")
+            if evaluate:
+                self.gbuf.render_fields(p.x, p.r, n=n, level=p.level)
+                lap("gbuffer")
+                out = self.saliency.compute(p, n, self.solver.rho, self.gbuf.gbuffer, self.camera, gs)
+                lap("saliency")
+            else:
+                out = dict(self.saliency.last_stats, held=True)
             from .saliency.fovea import hysteresis_levels
             hysteresis_levels(n, self.cfg.n_levels, self.level_hysteresis if hysteresis else 0.0, self.saliency.s,
                               p.level, self._target)
@@ -407,6 +424,7 @@ class Simulation:
             self.adapt.reset_history()
             self.saliency.set_level_range(present[0], coarsest)
             self.saliency.reset()
+            self._last_eval = None      # the new particles carry no saliency: evaluate next frame
 
     def levels_histogram(self) -> list[int]:
         lv = self.particles.level.to_numpy()[: self.particles.n]

@@ -56,12 +56,18 @@ class AdaptivityConfig(BaseModel):
     """Extra XSPH coefficient of a particle made by an event, decaying over ``blend_time``:
     its velocity blends into its neighbours' while the offset relaxes (momentum exact)."""
 
+    saliency_every: Annotated[int, Field(ge=1, le=60)] = 2
+    """vip: frames between two evaluations of the saliency model (G-buffer, Eq. 1-8); in
+    between, each particle keeps the saliency it was last given (it follows the sort, split and
+    merge) and its target level comes from that (Eq. 9). 1 = every frame, as the paper
+    (docs/decisions/saliency-cadence.md)."""
+
     @classmethod
     def paper(cls, **kw) -> "AdaptivityConfig":
         """Alg. 1-2 as printed: immediate, up to 3 levels a split, no churn limits, no blending."""
         base = dict(max_split_levels=3, persist_refine=0, persist_coarsen=0, change_guard_frames=0,
                     cascade_guard_frames=0, level_gap=0, fit_split=False,
-                    alternate=False, blend_time=0.0, blend_xsph=0.0)
+                    alternate=False, blend_time=0.0, blend_xsph=0.0, saliency_every=1)
         base.update(kw)
         return cls(**base)
     merge_rounds: Annotated[int, Field(ge=1, le=16)] = 4

@@ -125,6 +125,7 @@ class PBFSolver:
         # every per-particle field the spatial sort moves, each with its scratch copy: one list,
         # so a field added here (or by follow_sort) cannot be left behind by the sort
         self._sorted: list = []
+        self._emit_zero: list = []
         self._sort_compiled = False
         for f in (self.p.x, self.p.v, self.xp, self.p.m, self.p.r, self.p.h, self.p.level, self.p.pid, self.active, self.rho_off, self.wabs,
                   self.xsph_boost):
@@ -380,9 +381,11 @@ class PBFSolver:
             self.p.v[i] = v
             self.xp[i] = x + dt * v
 
-    def follow_sort(self, field) -> None:
+    def follow_sort(self, field, zero_on_emit: bool = False) -> None:
         """Register a per-particle field (capacity-long) that the spatial sort must move with
-        the particles. Before the first step only: the sort kernels are compiled with the list."""
+        the particles; with ``zero_on_emit`` an emitted particle starts with 0 in it (its slot
+        may hold a removed particle's value). Before the first step only: the sort and emit
+        kernels are compiled with the lists."""
         if self._sort_compiled:
             raise RuntimeError("follow_sort: the sort kernels are already compiled; register fields before the first step")
         c = self.p.capacity
@@ -394,6 +397,8 @@ class PBFSolver:
         else:
             scratch = ti.field(field.dtype, c)
         self._sorted.append((field, scratch))
+        if zero_on_emit:
+            self._emit_zero.append(field)
 
     def _reorder(self, n: int) -> None:
         """Apply the grid's new order to every registered field, then compute h^±a."""
@@ -629,6 +634,7 @@ class PBFSolver:
         ``disc_offset`` (set_disc), all with ``velocity``; returns how many (the live count
         and next pid of the particle store are updated here, their one owner for emission)."""
         p, t = self.p, self.table
+        self._sort_compiled = True
         c = np.asarray(center, np.float32); v = np.asarray(velocity, np.float32)
         self._k_emit(p.n, count, disc_offset, p.next_pid, c[0], c[1], c[2], v[0], v[1], v[2],
                      float(t.mass(level)), float(t.radius(level)), float(t.support(level)), int(level))
@@ -651,3 +657,5 @@ class PBFSolver:
             self.rho_off[i] = 0.0
             self.xsph_boost[i] = 0.0
             self.wabs[i] = 0.0
+            for f in ti.static(self._emit_zero):
+                f[i] = 0
