@@ -167,8 +167,8 @@ def run(scene: str, method: str, n_star: int, seed: int, frames: int, paired: in
     if sim.method.adaptive and sim.emitters:
         orig_targets = sim._targets
 
-        def _targets(gs, hysteresis, lap=lambda name: None):
-            out = orig_targets(gs, hysteresis, lap)
+        def _targets(gs, hysteresis, lap=lambda name: None, evaluate=True):
+            out = orig_targets(gs, hysteresis, lap, evaluate)
             n = sim.particles.n
             pid = sim.particles.pid.to_numpy()[:n]
             mask = np.zeros(n, bool)

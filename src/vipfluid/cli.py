@@ -185,6 +185,8 @@ def _run(args) -> int:
     if args.export == "mesh":
         from .io.mesh import require_pysplashsurf
         require_pysplashsurf()
+    # solver settings as KEY=VALUE or solver.KEY=VALUE (the manifest's section name)
+    overrides = {(k[len("solver."):] if k.startswith("solver.") else k): v for k, v in overrides.items()}
     adapt_set = {k[len("adaptivity."):]: overrides.pop(k) for k in list(overrides) if k.startswith("adaptivity.")}
     if adapt_set:
         from .adaptivity import AdaptivityConfig

@@ -491,6 +491,38 @@ class Simulation:
             "fovea_deg": self.fovea_deg if self.method.policy == "fovfluid" else None,
             "band_deg": self.band_deg if self.method.policy == "fovfluid" else None,
             "temporal": self.temporal_cfg.model_dump(mode="json"),
+            "view_size": list(self.view_size),
             "initial_particles": int(self.particles.n),
             "initial_mass": self.initial_mass,
         }
+
+    @classmethod
+    def from_config(cls, config: dict, arch: str | None = None) -> "Simulation":
+        """The Simulation a manifest's ``config`` (:meth:`describe`) describes: the same scene,
+        method, seed and every setting, so its frames are the same bits on the same machine and
+        backend (tests/test_manifest_rebuild.py). ``arch`` overrides the recorded backend."""
+        from .scenes import scene_from_dict
+        c = dict(config)
+        for k in ("scene", "method", "n_star", "seed", "arch", "solver", "capacity"):
+            if k not in c:
+                raise ConfigError(f"config: missing field {k!r} (expected a manifest's config section)")
+        try:
+            scene = scene_from_dict(c["scene"], "config.scene")
+            ad = c.get("adaptivity")
+            if ad is not None:
+                ad = {k: v for k, v in ad.items() if k != "seed"}
+            kw = dict(n_star=int(c["n_star"]), method=c["method"], seed=int(c["seed"]), arch=arch or c["arch"],
+                      solver=c["solver"], saliency=c.get("saliency"), temporal=c.get("temporal"),
+                      capacity=int(c["capacity"]), adaptivity=ad)
+        except KeyError as err:
+            raise ConfigError(f"config: missing field {err.args[0]!r} (expected a manifest's config section)") from None
+        if c.get("gaze") is not None:
+            kw["gaze"] = c["gaze"]
+        if c.get("view_size") is not None:
+            kw["view_size"] = tuple(int(v) for v in c["view_size"])
+        for k in ("fovea_deg", "band_deg"):
+            if c.get(k) is not None:
+                kw[k] = float(c[k])
+        if kw["saliency"] is not None:
+            kw["saliency"] = {k: v for k, v in kw["saliency"].items() if k != "n_levels"}
+        return cls(scene, **kw)
