@@ -36,22 +36,19 @@ def _grid(images, titles, rows, cols, path, suptitle):
 def figure4(args, out: Path) -> None:
     from vipfluid import Simulation
     from vipfluid.render.scene_view import renderer_for
-    from vipfluid.saliency import SaliencyConfig, SaliencyModel
+    from vipfluid.saliency import SaliencyConfig, saliency_of_state
     sim = Simulation(args.scene, n_star=args.n_star, method="vip", seed=args.seed, gaze=args.gaze,
                      view_size=(args.width, args.height))
     for _ in range(args.frames):
         sim.step()
     p, n = sim.particles, sim.particles.n
-    sim.gbuf.render_fields(p.x, p.r, n=n, level=p.level)
     gs = sim.gaze.sample(sim.time, sim.camera)
     r = renderer_for(sim.scene, "scalar", False, args.width, args.height, sim.cfg.n_levels, scalar_range=(0.0, 1.0))
     x, rad = p.x.to_numpy()[:n], p.r.to_numpy()[:n]
     imgs, titles = [], []
     for alpha, label in ((0.0, "0"), (1 / 3, "1/3"), (2 / 3, "2/3"), (1.0, "1")):
-        m = SaliencyModel(SaliencyConfig(alpha=alpha, n_levels=sim.cfg.n_levels), sim.capacity,
-                          sim.scene.domain.min, sim.scene.domain.max, sim.table)
-        m.set_level_range(0, sim.cfg.n_levels - 1)
-        m.compute(p, n, sim.solver.rho, sim.gbuf.gbuffer, sim.camera, gs)
+        m, _gb, _cam = saliency_of_state(sim, gs, SaliencyConfig(alpha=alpha, n_levels=sim.cfg.n_levels),
+                                         args.width, args.height)
         imgs.append(r.render(x, rad, scalar=m.s.to_numpy()[:n], gaze=gs.overlay(sim.camera)))
         titles.append(f"alpha = {label}" + (" (spatial only)" if alpha == 0 else " (temporal only)" if alpha == 1 else ""))
     _grid(imgs, titles, 1, 4, out / "figure4-saliency-alpha.jpg",

@@ -29,16 +29,9 @@ def reference_saliency(sim, width: int, height: int, gaze_sample) -> dict[str, n
     normalised saliency (Eq. 9's input, clamped to [0, 1]: the figures), ``F`` the unclamped
     Eq. 1 value it comes from, which ranks the salient region without the ties of s = 1
     (docs/decisions/eval-masks.md)."""
-    from ..render.scene_view import camera_for, renderer_for
-    from ..saliency import SaliencyConfig, SaliencyModel
-    p, n, N = sim.particles, sim.particles.n, sim.cfg.n_levels
-    cam = camera_for(sim.scene, width, height)
-    gb = renderer_for(sim.scene, "normal", False, width, height, N, share_buffers=False)
-    gb.render_fields(p.x, p.r, n=n, level=p.level)
-    model = SaliencyModel(SaliencyConfig(n_levels=N), sim.capacity, sim.scene.domain.min, sim.scene.domain.max,
-                          sim.table)
-    model.set_level_range(0, N - 1)
-    model.compute(p, n, sim.solver.rho, gb.gbuffer, cam, gaze_sample)
+    from ..saliency import saliency_of_state
+    model, gb, _cam = saliency_of_state(sim, gaze_sample, width=width, height=height)
+    n = sim.particles.n
     pid = gb.gbuffer.particle_id.to_numpy()
     idx = np.clip(pid, 0, max(n - 1, 0))
     return {k: np.where(pid >= 0, getattr(model, k).to_numpy()[:n][idx], np.nan).astype(np.float32) for k in ("s", "F")}

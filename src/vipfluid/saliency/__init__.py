@@ -10,5 +10,6 @@ from __future__ import annotations
 
 from .config import SaliencyConfig
 from .model import SaliencyModel
+from .of_state import saliency_of_state
 
-__all__ = ["SaliencyConfig", "SaliencyModel"]
+__all__ = ["SaliencyConfig", "SaliencyModel", "saliency_of_state"]
