@@ -223,15 +223,10 @@ class Simulation:
         import taichi as ti
         p = self.particles
         n = p.n
-        T: dict[str, float] = {}
-        t = time.perf_counter()
-
-        def lap(name):
-            nonlocal t
-            ti.sync()
-            now = time.perf_counter()
-            T[name] = (now - t) * 1e3
-            t = now
+        from .timing import PhaseTimer
+        timer = PhaseTimer(sync=ti.sync)
+        T = timer.times
+        lap = timer.lap
 
         blend = self.adapt.cfg.blend_time > 0
         # fresh order, neighbour lists and densities: the churn gate's neighbours, f_T (Eq. 6)

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 import taichi as ti
 
+from ..timing import ms_since
 from . import kernels as K
 from .camera import Camera, Projection
 from .settings import Environment, RenderSettings
@@ -355,9 +356,7 @@ class Renderer:
         if self.settings.timing:
             ti.sync()
 
-    @staticmethod
-    def _ms(t0: float) -> float:
-        return (time.perf_counter() - t0) * 1e3
+    _ms = staticmethod(ms_since)   # the one timer helper (vipfluid.timing)
 
     def _render_eye(self, e, eye_pos, n, xf, rf, lf, sf, gaze, T, ell) -> None:
         s, cam, g, b = self.settings, self.camera, self.gbuffer, self._b

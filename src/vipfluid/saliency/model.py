@@ -15,6 +15,7 @@ import taichi as ti
 
 from .. import backend
 from ..solver.grid import NeighborGrid
+from ..timing import ms_since
 from . import kernels as K
 from .config import SaliencyConfig
 from .terms import HIST_BINS, mar_floor_deg, percentile_from_hist
@@ -231,5 +232,4 @@ class SaliencyModel:
                 ("s", "f_a", "f_m", "f_T", "f_T_raw", "F", "gamma_d", "thickness", "level")}
 
 
-def _ms(t0: float) -> float:
-    return (time.perf_counter() - t0) * 1e3
+_ms = ms_since   # the one timer helper (vipfluid.timing)

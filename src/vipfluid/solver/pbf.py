@@ -34,6 +34,7 @@ import numpy as np
 import taichi as ti
 
 from ..config import SolverConfig
+from ..timing import ms_since
 from .boundary import Boundary
 from .grid import NeighborGrid, cell_size_for
 from .kernels import (CUBIC, PAIR_EXP, cubic_np, density_pair_ih_q, density_terms_ti, inv_pair_support, pair_terms_ti,
@@ -162,12 +163,11 @@ class PBFSolver:
 
     # ================================================================== host step
     def _tick(self, name: str) -> None:
-        """Per-phase wall time (ms) when ``profile`` is on (benchmarks); syncs the device."""
+        """Per-phase wall time (ms) into ``timers`` when ``profile`` is on (benchmarks); syncs."""
         if self.profile:
             ti.sync()
-            t = time.perf_counter()
-            self.timers[name] = self.timers.get(name, 0.0) + (t - self._t) * 1e3
-            self._t = t
+            self.timers[name] = self.timers.get(name, 0.0) + ms_since(self._t)
+            self._t = time.perf_counter()
 
     def substep(self, dt: float) -> SubstepStats:
         cfg, p = self.cfg, self.p
