@@ -128,9 +128,11 @@ class PBFSolver:
         self._sorted: list = []
         self._emit_zero: list = []
         self._sort_compiled = False
-        for f in (self.p.x, self.p.v, self.xp, self.p.m, self.p.r, self.p.h, self.p.level, self.p.pid, self.active, self.rho_off, self.wabs,
-                  self.xsph_boost):
+        for f in (self.p.x, self.p.v, self.xp, self.p.m, self.p.r, self.p.h, self.p.level, self.p.pid, self.active):
             self.follow_sort(f)
+        # solver state of a particle; an emitted slot may hold a removed particle's
+        for f in (self.rho_off, self.wabs, self.xsph_boost):
+            self.follow_sort(f, zero_on_emit=True)
         nb = (c + RED_BLOCK - 1) // RED_BLOCK
         self._red_a = ti.field(ti.f32, nb); self._red_b = ti.field(ti.f32, nb)
         # sinks
@@ -653,9 +655,6 @@ class PBFSolver:
             self.p.level[i] = level
             self.p.pid[i] = pid0 + k
             self.active[i] = 1
-            # the slot may hold a removed particle's solver state
-            self.rho_off[i] = 0.0
-            self.xsph_boost[i] = 0.0
-            self.wabs[i] = 0.0
+            # the slot may hold a removed particle's state (rho_off, wabs, xsph_boost, ...)
             for f in ti.static(self._emit_zero):
                 f[i] = 0
