@@ -2,6 +2,7 @@
 import math
 
 import numpy as np
+import taichi as ti
 import pytest
 
 from vipfluid import Simulation
@@ -167,3 +168,48 @@ def test_vip_tsp_accelerates_when_tau_is_negative(runs):
     # and this run reached 30.5 m/s on an Intel Xeon (under 25 on an AMD EPYC): vip's split/merge
     # energy (docs/results/vip-adapt-energy.md), a known defect, not a blow-up
     assert max(s.max_speed for s in stats) < 50.0
+
+
+@ti.data_oriented
+class _NoGrid:
+    """A passive velocity source with no data anywhere: an inactive particle keeps its own
+    velocity (plus what its solved neighbours' constraints give it)."""
+
+    def splat(self, *args):
+        pass
+
+    @ti.func
+    def sample(self, x, level):
+        return ti.Vector([0.0, 0.0, 0.0]), 0
+
+
+def test_unsolved_particles_take_the_reaction_of_their_solved_neighbours():
+    """Alg. 3 with Newton's third law (docs/decisions/temporal-substeps.md): a compressed
+    block, left half unsolved, no gravity: one substep's corrections leave the momentum at 0.
+    Without the reaction the solved half pushes itself off the unsolved one (the energy that
+    made vip-tsp take twice vip's CFL substeps)."""
+    from vipfluid.config import SolverConfig
+    from vipfluid.solver.boundary import Boundary
+    from vipfluid.solver.particles import LevelTable, Particles
+    from vipfluid.solver.pbf import PBFSolver
+    t = LevelTable(4, 0.01, 1000.0, 4.2)
+    xs, lv = [], []
+    for L, x0, x1 in ((0, 0.40, 0.50), (1, 0.50, 0.60)):          # mixed masses across the cut
+        dx = 0.85 * float(t.spacing(L))
+        ax = np.arange(x0 + dx / 2, x1, dx)
+        yz = np.arange(0.45 + dx / 2, 0.55, dx)
+        X = np.stack(np.meshgrid(ax, yz, yz, indexing="ij"), -1).reshape(-1, 3)
+        xs.append(X); lv.append(np.full(len(X), L))
+    x, lv = np.concatenate(xs), np.concatenate(lv)
+    p = Particles(len(x) + 16)
+    p.set(x, np.zeros_like(x), lv, t)
+    sv = PBFSolver(p, Boundary((0, 0, 0), (1, 1, 1), [], []), t, SolverConfig(max_neighbors=256, gravity=(0.0, 0.0, 0.0)))
+    sv.set_level_range(0, 1)
+    sv.passive = _NoGrid()
+    sv.set_active(p.numpy()["x"][:, 0] > 0.47)            # the cut runs through the fine half
+    sv.substep(1.0 / 600.0)
+    d = p.numpy()
+    mom = (d["m"][:, None].astype(np.float64) * d["v"]).sum(0)
+    scale = (d["m"].astype(np.float64) * np.linalg.norm(d["v"], axis=1)).sum()
+    assert scale > 0
+    assert np.abs(mom).max() <= 1e-4 * scale, (mom, scale)

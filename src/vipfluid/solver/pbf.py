@@ -433,6 +433,7 @@ class PBFSolver:
                 self.rho[i] = rho0
                 self.err[i] = 0.0
                 self.lam[i] = 0.0
+                self.dx[i] = ti.Vector([0.0, 0.0, 0.0])   # collects its solved neighbours' reaction
                 continue
             xi = self.xp[i]
             hi = self.p.h[i]
@@ -469,8 +470,7 @@ class PBFSolver:
         inv_rho0 = 1.0 / rho0
         inv_wdq = 1.0 / (1.0 - dq * dq)
         for i in range(n):
-            if self.active[i] == 0:
-                self.dx[i] = ti.Vector([0.0, 0.0, 0.0])
+            if self.active[i] == 0:    # no constraint of its own; reactions arrive from its neighbours
                 continue
             xi = self.xp[i]
             hi = self.p.h[i]
@@ -513,6 +513,10 @@ class PBFSolver:
                     mr = mj / mi
                     sym = 2.0 * mr / (1.0 + mr)
                 acc += (mr * li) * gw + self.lam[j] * gj + (sym * corr) * gs
+                if self.active[j] == 0:
+                    # an unsolved neighbour still takes the reaction of constraint i (Newton's
+                    # third law: the pair's correction keeps Σ m Δx = 0, docs/decisions/temporal-substeps.md)
+                    ti.atomic_add(self.dx[j], -(li * gw + (2.0 - sym) * corr * gs) * inv_rho0)
             acc *= inv_rho0
             rb, gb = self.b.density(xi, hi, rho0, n_planes, n_boxes)
             acc += li * gb * (inv_rho0 / mi)
@@ -526,7 +530,8 @@ class PBFSolver:
     @ti.kernel
     def _k_velocity(self, n: ti.i32, inv_dt: ti.f32):
         for i in range(n):
-            self.p.v[i] = (self.xp[i] - self.p.x[i]) * inv_dt
+            if self.active[i] != 0:    # an unsolved particle keeps its predicted v (_k_passive)
+                self.p.v[i] = (self.xp[i] - self.p.x[i]) * inv_dt
 
     @ti.kernel
     def _k_vorticity_xsph(self, n: ti.i32, dt: ti.f32, eps_v: ti.f32, c_xsph: ti.f32, rho0: ti.f32,
@@ -577,6 +582,9 @@ class PBFSolver:
                 v, ok = self.passive.sample(self.p.x[i], self.p.level[i])
                 if ok == 0:
                     v = self.p.v[i]
+                # plus the displacement its solved neighbours' constraints gave it this substep
+                corr = self.xp[i] - (self.p.x[i] + dt * self.p.v[i])
+                v += corr / dt
                 self.p.v[i] = v
                 self.xp[i] = self.b.project(self.p.x[i] + dt * v, self._wall_eps(i), n_planes, n_boxes)
 
