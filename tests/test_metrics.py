@@ -126,7 +126,8 @@ def test_table1_files(tmp_path):
     assert rows[2]["capped"] == "psnr_fovea;psnr_overall;psnr_salient"
     js = json.loads(paths["json"].read_text(encoding="utf-8"))
     assert js["header"] == "machine: test, backend: cpu"
-    assert js["rows"][0] == {**T1[0], "capped": []}
+    assert {k: v for k, v in js["rows"][0].items() if v is not None} == {**T1[0], "capped": []}
+    assert js["rows"][0]["psnr_fovea_ci_low"] is None and js["rows"][0]["n_seeds"] is None
     assert js["rows"][2]["capped"] == ["psnr_fovea", "psnr_overall", "psnr_salient"]
     assert not list(tmp_path.glob(".*tmp"))
 
@@ -147,6 +148,59 @@ def test_table2_files(tmp_path):
         write_table2([{**T2[0], "ms": 1.0}], tmp_path, "")
     with pytest.raises(ValueError, match="duplicate"):
         write_table2([T2[0], T2[0]], tmp_path, "")
+
+
+def test_tables_carry_the_interval_over_seeds(tmp_path):
+    """Mean, ci_low, ci_high and n_seeds in md, csv and json; a one-seed value beside several-seed
+    ones shows n/a, a table of one seed shows no interval at all."""
+    rows = [dict(scene="faucet", n_star=16000, method="vip", n_seeds=3, seeds=[0, 1, 2], psnr_overall=31.25,
+                 psnr_overall_ci_low=30.5, psnr_overall_ci_high=32.0),
+            dict(scene="faucet", n_star=16000, method="lores", n_seeds=1, seeds=[0], psnr_overall=29.0)]
+    paths = write_table1(rows, tmp_path, "h")
+    md = paths["md"].read_text(encoding="utf-8")
+    line = next(ln for ln in md.splitlines() if ln.startswith("| PSNR@overall"))
+    assert line.split("|")[2:4] == [" 29.00 [n/a] ", " – "] and " 31.25 [30.50, 32.00] " in line
+    assert "## Faucet, n* = 16k (1-3 seeds)" in md and "[n/a]: one seed only, no interval." in md
+    got = list(csv.DictReader(paths["csv"].open(encoding="utf-8")))
+    assert got[1]["seeds"] == "0;1;2" and float(got[1]["psnr_overall_ci_high"]) == 32.0 and got[0]["psnr_overall_ci_low"] == ""
+    js = json.loads(paths["json"].read_text(encoding="utf-8"))["rows"]
+    assert js[1]["n_seeds"] == 3 and js[1]["psnr_overall_ci_low"] == 30.5 and js[0]["psnr_overall_ci_high"] is None
+    md1 = write_table1([rows[1]], tmp_path, "h")["md"].read_text(encoding="utf-8")
+    assert "29.00 |" in md1 and "[" not in md1.split("## ")[1] and "(1 seed)" in md1
+
+
+def _image(h=72, w=96):
+    y, x = np.mgrid[:h, :w]
+    return np.stack([0.5 + 0.4 * np.sin(x / 7.0) * np.cos(y / 5.0), 0.3 + 0.2 * x / w, 0.6 - 0.3 * y / h], -1)
+
+
+def test_flip_orders_distortions_and_masks():
+    pytest.importorskip("flip_evaluator", reason="flip-evaluator is in the test extra; install .[test]")
+    from scipy.ndimage import gaussian_filter
+    from vipfluid.metrics import camera_ppd, flip, flip_map
+    ref = _image()
+    rng = np.random.default_rng(3)
+    ppd = camera_ppd(50.0, ref.shape[0])
+    assert ppd == pytest.approx(36 / math.tan(math.radians(25)) * math.pi / 180)
+    assert flip(ref, ref, ppd) == 0.0 and flip((ref * 255).astype(np.uint8), (ref * 255).astype(np.uint8), ppd) == 0.0
+    noise = [flip(ref, np.clip(ref + s * rng.standard_normal(ref.shape), 0, 1), ppd) for s in (0.01, 0.05, 0.2)]
+    blur = [flip(ref, gaussian_filter(ref, (s, s, 0)), ppd) for s in (0.7, 1.5, 4.0)]
+    assert 0 < noise[0] < noise[1] < noise[2] <= 1 and 0 < blur[0] < blur[1] < blur[2] <= 1
+    # a distortion in the left half only: the right half's mean is ~0, the left half's carries it all
+    test = ref.copy()
+    test[:, :40] = np.clip(test[:, :40] + 0.2 * rng.standard_normal(test[:, :40].shape), 0, 1)
+    err = flip_map(ref, test, ppd)
+    left = np.zeros(ref.shape[:2], bool)
+    left[:, :40] = True
+    right = np.zeros_like(left)
+    right[:, 60:] = True                         # away from the filters' reach across the edge
+    assert flip(ref, test, ppd, mask=left) == pytest.approx(err[left].mean())
+    assert flip(ref, test, ppd, mask=right) < 1e-3 < flip(ref, test, ppd, mask=left)
+    assert flip(ref, test, ppd, mask=left) > flip(ref, test, ppd) > flip(ref, test, ppd, mask=right)
+    with pytest.raises(ValueError, match="empty"):
+        flip(ref, test, ppd, mask=np.zeros_like(left))
+    with pytest.raises(ValueError, match="shapes differ"):
+        flip(ref, test[:, :50], ppd)
 
 
 def test_format_count():

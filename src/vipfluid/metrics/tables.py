@@ -1,20 +1,25 @@
 """Tables 1 and 2 of §5.2 as Markdown (laid out like the paper), CSV and JSON.
 
-Rows are plain dicts, one per (scene, n*, method); every file is written atomically.
+Rows are plain dicts, one per (scene, n*, method); every file is written atomically. With
+several seeds each metric is the mean over the seeds, with its 95 % interval beside it (see
+metrics/stats.py: Student t, k - 1 degrees of freedom; one seed: no interval).
 
 Table 1 row (quality against the HiRes reference, §5.2.1)::
 
-    {scene: str, n_star: int, method: str,
+    {scene: str, n_star: int, method: str, n_seeds: int, seeds: list of int,
      psnr_fovea, psnr_salient, psnr_overall: float (dB),
+     flip_fovea, flip_salient, flip_overall: float (mean FLIP error, 0 = identical),
      ssim_static, ssim_cumul: float,
-     capped: set/list of the metric names whose value is a cap (PSNR of identical images)}
+     capped: set/list of the metric names whose value is (for some seed) a cap (PSNR of identical images)}
 
 Table 2 row (performance, §5.2.2; each timing twice: measured wall clock and model clock)::
 
-    {scene: str, n_star: int, method: str,
+    {scene: str, n_star: int, method: str, n_seeds: int, seeds: list of int,
      particles_mean, particles_std: float (runtime particle count),
      ms_wall, ms_model: float (time per frame), fps_std_wall, fps_std_model: float (delta),
      tau_wall, tau_model: float (PTPE@4.0, Eq. 11), speedup_wall, speedup_model: float (vs HiRes)}
+
+and for every metric M above, ``M_ci_low`` and ``M_ci_high``: its interval (None with one seed).
 
 Any value but scene, n_star and method may be missing or None (shown as "–"); unknown keys are
 an error. Methods appear in the paper's column order LoRes, FovFluid, Ours, Ours-TSp, HiRes,
@@ -36,9 +41,19 @@ MISSING = "–"
 CAP_MARK = "†"
 
 KEYS = ("scene", "n_star", "method")
-TABLE1_FIELDS = KEYS + ("psnr_fovea", "psnr_salient", "psnr_overall", "ssim_static", "ssim_cumul", "capped")
-TABLE2_FIELDS = KEYS + ("particles_mean", "particles_std", "ms_wall", "ms_model", "fps_std_wall", "fps_std_model",
+SEED_FIELDS = ("n_seeds", "seeds")
+TABLE1_METRIC_FIELDS = ("psnr_fovea", "psnr_salient", "psnr_overall", "flip_fovea", "flip_salient", "flip_overall",
+                        "ssim_static", "ssim_cumul")
+TABLE2_METRIC_FIELDS = ("particles_mean", "particles_std", "ms_wall", "ms_model", "fps_std_wall", "fps_std_model",
                         "tau_wall", "tau_model", "speedup_wall", "speedup_model")
+
+
+def _with_ci(metrics) -> tuple[str, ...]:
+    return tuple(x for f in metrics for x in (f, f"{f}_ci_low", f"{f}_ci_high"))
+
+
+TABLE1_FIELDS = KEYS + SEED_FIELDS + _with_ci(TABLE1_METRIC_FIELDS) + ("capped",)
+TABLE2_FIELDS = KEYS + SEED_FIELDS + _with_ci(TABLE2_METRIC_FIELDS)
 
 
 def _num(fmt):
@@ -53,16 +68,35 @@ def _count(r, _):
     return format_count(r.get("particles_mean"), r.get("particles_std"))
 
 
-# (field, label, cell formatter) per Markdown row, the paper's labels and arrows
-TABLE1_METRICS = (("psnr_fovea", "PSNR@fov ↑", _num(".2f")), ("psnr_salient", "PSNR@salient ↑", _num(".2f")),
-                  ("psnr_overall", "PSNR@overall ↑", _num(".2f")), ("ssim_static", "SSIM-static ↑", _num(".3f")),
-                  ("ssim_cumul", "SSIM-cumul ↑", _num(".3f")))
-TABLE2_METRICS = (("particles_mean", "runtime num. ↓", _count),
-                  ("ms_wall", "time (ms, wall) ↓", _num(".1f")), ("ms_model", "time (ms, model) ↓", _num(".1f")),
-                  ("fps_std_wall", "fps stddev. δ (wall) ↓", _num(".1f")),
-                  ("fps_std_model", "fps stddev. δ (model) ↓", _num(".1f")),
-                  ("tau_wall", "PTPE@4.0 τ (wall) ↑", _num(".2f")), ("tau_model", "PTPE@4.0 τ (model) ↑", _num(".2f")),
-                  ("speedup_wall", "speed-up (wall) ↑", _speedup), ("speedup_model", "speed-up (model) ↑", _speedup))
+def _count_bound(v) -> str:
+    v = float(v)
+    return _trim(v / 1000) + "k" if abs(v) >= 1000 else f"{v:.0f}"
+
+
+# (field, label, cell formatter, interval-bound formatter) per Markdown row, the paper's labels and arrows
+TABLE1_METRICS = (("psnr_fovea", "PSNR@fov ↑", _num(".2f"), ".2f"), ("psnr_salient", "PSNR@salient ↑", _num(".2f"), ".2f"),
+                  ("psnr_overall", "PSNR@overall ↑", _num(".2f"), ".2f"),
+                  ("flip_fovea", "FLIP@fov ↓", _num(".4f"), ".4f"), ("flip_salient", "FLIP@salient ↓", _num(".4f"), ".4f"),
+                  ("flip_overall", "FLIP@overall ↓", _num(".4f"), ".4f"),
+                  ("ssim_static", "SSIM-static ↑", _num(".3f"), ".3f"), ("ssim_cumul", "SSIM-cumul ↑", _num(".3f"), ".3f"))
+TABLE2_METRICS = (("particles_mean", "runtime num. ↓", _count, _count_bound),
+                  ("ms_wall", "time (ms, wall) ↓", _num(".1f"), ".1f"), ("ms_model", "time (ms, model) ↓", _num(".1f"), ".1f"),
+                  ("fps_std_wall", "fps stddev. δ (wall) ↓", _num(".1f"), ".1f"),
+                  ("fps_std_model", "fps stddev. δ (model) ↓", _num(".1f"), ".1f"),
+                  ("tau_wall", "PTPE@4.0 τ (wall) ↑", _num(".2f"), ".2f"),
+                  ("tau_model", "PTPE@4.0 τ (model) ↑", _num(".2f"), ".2f"),
+                  ("speedup_wall", "speed-up (wall) ↑", _speedup, ".2f"),
+                  ("speedup_model", "speed-up (model) ↑", _speedup, ".2f"))
+NO_CI = "n/a"
+
+
+def _interval(r, field, bound, show_na: bool) -> str:
+    """" [low, high]" of a cell, " [n/a]" for a one-seed value among several-seed ones, or ""."""
+    lo, hi = r.get(f"{field}_ci_low"), r.get(f"{field}_ci_high")
+    if not _missing(lo) and not _missing(hi):
+        f = bound if callable(bound) else (lambda v: format(float(v), bound))
+        return f" [{f(lo)}, {f(hi)}]"
+    return f" [{NO_CI}]" if show_na else ""
 
 
 def display_name(method: str) -> str:
@@ -124,35 +158,53 @@ def _check(rows, fields) -> list[dict]:
         r["n_star"] = key[1]
         if "capped" in fields:
             r["capped"] = sorted(r.get("capped") or ())
+        if r.get("seeds") is not None:
+            r["seeds"] = [int(x) for x in r["seeds"]]
         out.append(r)
     scenes = _order([r["scene"] for r in out], SCENE_ORDER)
     methods = _order([r["method"] for r in out], METHOD_ORDER)
     return sorted(out, key=lambda r: (scenes.index(r["scene"]), r["n_star"], methods.index(r["method"])))
 
 
+def _seeds_note(rows) -> str:
+    ks = sorted({int(r["n_seeds"]) for r in rows if not _missing(r.get("n_seeds"))})
+    if not ks:
+        return ""
+    text = f"{ks[0]}-{ks[-1]}" if len(ks) > 1 else str(ks[0])
+    return f" ({text} seed{'s' if ks[-1] > 1 else ''})"
+
+
 def _markdown(rows, metrics, title: str, header: str, notes: list[str]) -> str:
     methods = _order([r["method"] for r in rows] + list(METHOD_ORDER), METHOD_ORDER)
     index = {(r["scene"], r["n_star"], r["method"]): r for r in rows}
-    lines, capped_seen = [f"# {title}", "", header, ""], False
+    lines, capped_seen, na_seen = [f"# {title}", "", header, ""], False, False
     for scene in dict.fromkeys(r["scene"] for r in rows):
-        stars = sorted({r["n_star"] for r in rows if r["scene"] == scene})
+        block = [r for r in rows if r["scene"] == scene]
+        stars = sorted({r["n_star"] for r in block})
         cols = [(n, m) for n in stars for m in methods]
         many = len(stars) > 1
+        # an interval is shown where there are several seeds; a one-seed value beside them says n/a
+        show_na = any(not _missing(r.get("n_seeds")) and int(r["n_seeds"]) > 1 for r in block)
         heads = [display_name(m) + (f" @{_k(n)}" if many else "") for n, m in cols]
-        lines += [f"## {scene_name(scene)}" + ("" if many else f", n* = {_k(stars[0])}"), "",
+        lines += [f"## {scene_name(scene)}" + ("" if many else f", n* = {_k(stars[0])}") + _seeds_note(block), "",
                   "| method | " + " | ".join(heads) + " |", "|---|" + "---:|" * len(cols)]
-        for field, label, cell in metrics:
+        for field, label, cell, bound in metrics:
             cells = []
             for n, m in cols:
                 r = index.get((scene, n, m), {})
                 text = cell(r, field)
-                if field in r.get("capped", ()) and text != MISSING:
-                    text, capped_seen = text + CAP_MARK, True
+                if text != MISSING:
+                    if field in r.get("capped", ()):
+                        text, capped_seen = text + CAP_MARK, True
+                    ci = _interval(r, field, bound, show_na)
+                    na_seen |= ci == f" [{NO_CI}]"
+                    text += ci
                 cells.append(text)
             lines.append(f"| {label} | " + " | ".join(cells) + " |")
         lines.append("")
-    foot = ([f"{CAP_MARK} capped: the image equals the HiRes reference (MSE 0), so the PSNR is infinite; "
-             "the cap is shown."] if capped_seen else []) + notes + [f"{MISSING} no value."]
+    foot = ([f"{CAP_MARK} capped: the image equals the HiRes reference (MSE 0) in at least one seed, so its PSNR "
+             "is infinite; the cap enters the mean."] if capped_seen else []) \
+        + ([f"[{NO_CI}]: one seed only, no interval."] if na_seen else []) + notes + [f"{MISSING} no value."]
     return "\n".join(lines) + "\n" + "\n\n".join(foot) + "\n"
 
 
@@ -171,7 +223,7 @@ def _json_value(v):
 
 def _csv_value(v):
     if isinstance(v, list):
-        return ";".join(v)
+        return ";".join(str(x) for x in v)
     return "" if _missing(v) else _json_value(v)
 
 
