@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 
-def backfill(out: Path, scene: str, n_star: int, force: bool) -> dict | None:
+def backfill(out: Path, scene: str, n_star: int, seed: int, force: bool) -> dict | None:
     from vipfluid import backend
     from vipfluid.eval.config import EvalConfig
     from vipfluid.eval.job import reference_saliency
@@ -29,12 +29,12 @@ def backfill(out: Path, scene: str, n_star: int, force: bool) -> dict | None:
     from vipfluid.simulation import Simulation
 
     cfg = EvalConfig.model_validate(json.loads((out / "eval.json").read_text())["config"])
-    d = job_dir(out, scene, n_star, "hires")
+    d = job_dir(out, scene, n_star, seed, "hires")
     if not (d / "result.json").exists() or ((d / "saliency_rank.npy").exists() and not force):
         return None
     backend.init(cfg.arch)
     W, H = cfg.width, cfg.height
-    sim = Simulation(scene, n_star=n_star, method="hires", seed=cfg.seed, arch=cfg.arch, gaze=cfg.gaze,
+    sim = Simulation(scene, n_star=n_star, method="hires", seed=seed, arch=cfg.arch, gaze=cfg.gaze,
                      view_size=(W, H), temporal=cfg.temporal)
     ck = np.load(d / "checkpoint.npz")
     sim.load_state({k: ck[k] for k in ("x", "v", "level")}, float(ck["time"]), int(ck["frame"]), convert=False)
@@ -60,11 +60,12 @@ def main(argv=None) -> int:
     ap.add_argument("--force", action="store_true")
     a = ap.parse_args(argv)
     out = Path(a.out)
-    runs = sorted(p for p in (out / "runs").iterdir() if p.is_dir())
+    # runs/SCENE@N/seedS/ (an evaluation made before seeds is moved there by the next `vipfluid eval`)
+    runs = sorted(p for p in (out / "runs").glob("*@*/seed*") if p.is_dir())
     for r in runs:
-        scene, n = r.name.split("@")
-        info = backfill(out, scene, int(n), a.force)
-        print(f"{r.name}: " + (json.dumps(info) if info else "nothing to do"))
+        scene, n = r.parent.name.split("@")
+        info = backfill(out, scene, int(n), int(r.name.removeprefix("seed")), a.force)
+        print(f"{r.parent.name}/{r.name}: " + (json.dumps(info) if info else "nothing to do"))
     return 0
 
 

@@ -1,6 +1,9 @@
-"""`vipfluid eval` (§5.2): the quick preset end to end, resumability, bad input."""
+"""`vipfluid eval` (§5.2): the quick preset end to end, resumability, bad input, seeds and their
+intervals, the old single-seed layout, the Dask executor against the local one."""
 import json
 import math
+import sys
+import time
 
 import numpy as np
 import pytest
@@ -15,11 +18,82 @@ from vipfluid.eval.layout import job_dir
 def test_config_errors_are_one_line(tmp_path, capsys):
     for argv, field in [(["--preset", "fast"], "preset"), (["--methods", "lores,nope,hires"], "methods"),
                         (["--methods", "lores,vip"], "hires"), (["--frames", "10", "--checkpoint", "8"], "checkpoint"),
-                        (["--scenes", "no-such-scene"], "scene")]:
+                        (["--scenes", "no-such-scene"], "scene"), (["--seeds", "0"], "seeds"),
+                        (["--seeds", "2,2"], "seeds"), (["--seed", "3", "--seeds", "4,5"], "seed"),
+                        (["--workers", "2"], "workers"), (["--executor", "dask", "--workers", "0"], "workers")]:
         assert main(["eval", "--out", str(tmp_path / "e"), "--quiet", *argv]) == 2
         err = capsys.readouterr().err.strip()
         assert err.startswith("vipfluid: error:") and field in err and "\n" not in err
     assert not (tmp_path / "e").exists()        # nothing written before the input was checked
+
+
+def test_missing_extra_is_one_line(tmp_path, capsys, monkeypatch):
+    """FLIP (always) and the dask executor need the eval extra: one line naming it, nothing written."""
+    for module, argv in (("flip_evaluator", []), ("distributed", ["--executor", "dask"])):
+        with monkeypatch.context() as mp:
+            mp.setitem(sys.modules, module, None)            # import fails
+            assert main(["eval", "--out", str(tmp_path / "e"), "--quiet", *argv]) == 2
+        err = capsys.readouterr().err.strip()
+        assert "vipfluid[eval]" in err and "\n" not in err, err
+        assert not (tmp_path / "e").exists()
+
+
+def test_seeds_config_and_jobs():
+    from vipfluid.eval.harness import jobs
+    assert eval_config("quick", seeds=3).seed_list == [0, 1, 2]
+    assert eval_config("quick", seeds=3, seed=4).seed_list == [4, 5, 6]
+    c = eval_config("quick", seeds=[7, 3])
+    assert c.seed == 7 and c.seed_list == [7, 3]
+    assert eval_config("quick", seeds=3).identity() == eval_config("quick", seeds=[0, 1, 2]).identity()
+    assert eval_config("quick").seed_list == [0]                     # default: one seed, seed 0 (as before seeds)
+    assert jobs(eval_config("quick", seeds=2, methods=["hires", "lores"])) == [
+        ("single-dam", 500, 0, "hires"), ("single-dam", 500, 0, "lores"),
+        ("single-dam", 500, 1, "hires"), ("single-dam", 500, 1, "lores")]
+    assert job_dir("O", "single-dam", 500, 1, "vip").as_posix() == "O/runs/single-dam@500/seed1/vip"
+
+
+def test_old_single_seed_layout_is_moved_and_seeds_may_grow(tmp_path):
+    """An evaluation made before seeds (runs/SCENE@N/METHOD/, eval.json without seeds or layout)
+    resumes: its runs move to runs/SCENE@N/seedS/; a config that differs otherwise is refused;
+    adding seeds to an evaluation keeps its runs."""
+    from vipfluid.eval.harness import prepare
+    cfg = eval_config("quick", seed=3)
+    old = cfg.model_dump(mode="json")
+    old.pop("seeds")
+    out = tmp_path / "e"
+    (out / "runs" / "single-dam@500" / "hires").mkdir(parents=True)
+    (out / "runs" / "single-dam@500" / "hires" / "result.json").write_text("{}")
+    (out / "runs" / "single-dam@500" / "hires.log").write_text("log")
+    (out / "compare" / "single-dam@500").mkdir(parents=True)
+    (out / "compare" / "single-dam@500" / "hires.png").write_bytes(b"")
+    (out / "eval.json").write_text(json.dumps({"config": old}))
+    with pytest.raises(ConfigError, match="another configuration"):
+        prepare(eval_config("quick", seed=3, frames=50), out, force=False)
+    prepare(cfg, out, force=False)
+    assert (job_dir(out, "single-dam", 500, 3, "hires") / "result.json").exists()
+    assert (out / "runs" / "single-dam@500" / "seed3" / "hires.log").exists()
+    assert not (out / "runs" / "single-dam@500" / "hires").exists()
+    assert not (out / "compare" / "single-dam@500" / "hires.png").exists()     # rewritten per seed by the report
+    assert json.loads((out / "eval.json").read_text())["layout"] == "runs/SCENE@N/seedS/METHOD"
+    prepare(eval_config("quick", seeds=[3, 4]), out, force=False)                # more seeds: the same runs
+    assert (job_dir(out, "single-dam", 500, 3, "hires") / "result.json").exists()
+
+
+def test_mean_over_seeds_and_its_interval():
+    from vipfluid.eval.report import over_seeds
+    from vipfluid.metrics.stats import mean_ci
+    assert mean_ci([2.0]) == (2.0, None, None)                        # one seed: no interval, never invented
+    assert mean_ci([1.0, None]) == mean_ci([1.0, float("nan")]) == (None, None, None)
+    m, lo, hi = mean_ci([1.0, 3.0])                                   # s = sqrt(2), t(0.975, 1) = 12.7062
+    assert m == 2.0 and hi - m == pytest.approx(12.7062047 * 1.0, rel=1e-6) and m - lo == pytest.approx(hi - m)
+    m, lo, hi = mean_ci([1.0, 2.0, 3.0])                              # s = 1, t(0.975, 2) = 4.3027
+    assert m == 2.0 and hi - m == pytest.approx(4.30265273 / math.sqrt(3), rel=1e-6)
+    assert mean_ci([5.0, 5.0, 5.0]) == (5.0, 5.0, 5.0)
+    rows = {s: {"scene": "faucet", "n_star": 16000, "method": "vip", "psnr_overall": v, "capped": c}
+            for s, v, c in ((0, 30.0, []), (1, 32.0, ["psnr_fovea"]))}
+    r = over_seeds(rows, ("psnr_overall",))
+    assert (r["n_seeds"], r["seeds"], r["psnr_overall"], r["capped"]) == (2, [0, 1], 31.0, ["psnr_fovea"])
+    assert r["psnr_overall_ci_low"] < 30.0 and r["psnr_overall_ci_high"] > 32.0
 
 
 @pytest.fixture(scope="module")
@@ -36,6 +110,17 @@ def test_quick_preset_tables_are_complete_and_sane(quick):
     assert set(t1) == set(t2) == set(cfg.methods)
     h = t1["hires"]
     assert set(h["capped"]) == {"psnr_fovea", "psnr_salient", "psnr_overall"} and h["ssim_static"] == 1.0
+    # one seed: the value and no interval, never an invented one
+    for r in list(t1.values()) + list(t2.values()):
+        assert r["n_seeds"] == 1 and r["seeds"] == [0]
+        assert r["psnr_overall" if "psnr_overall" in r else "ms_model"] is not None
+        assert all(v is None for k, v in r.items() if k.endswith(("_ci_low", "_ci_high")))
+    # FLIP from the kept PNGs: 0 for HiRes against itself, a positive error for every other method
+    assert h["flip_fovea"] == h["flip_salient"] == h["flip_overall"] == 0.0
+    for m, r in t1.items():
+        if m != "hires":
+            assert all(0 < r[f"flip_{k}"] < 1 for k in ("fovea", "salient", "overall")), m
+    assert "FLIP@salient ↓" in (out / "table1.md").read_text() and "[" not in (out / "table1.md").read_text().split("## ")[1]
     for m, r in t1.items():
         for k in ("psnr_fovea", "psnr_salient", "psnr_overall", "ssim_static", "ssim_cumul"):
             assert r[k] is not None and math.isfinite(r[k]), (m, k)
@@ -52,7 +137,7 @@ def test_quick_preset_tables_are_complete_and_sane(quick):
         assert r["ms_wall"] > 0 and r["ms_model"] > 0 and r["tau_model"] is not None
         assert (r["speedup_wall"] is None) == (m == "hires")
     tag = f"single-dam@{cfg.n_stars[0]}"
-    names = {p.name for p in (out / "compare" / tag).iterdir()}
+    names = {p.name for p in (out / "compare" / tag / "seed0").iterdir()}
     assert {"reference.png", *(f"{m}.png" for m in cfg.methods)} <= names
     report = (out / "report.md").read_text()
     for link in ("table1.md", "table2.md", f"figures/{tag}-figure7.png", f"figures/{tag}-figure8.png",
@@ -63,8 +148,8 @@ def test_quick_preset_tables_are_complete_and_sane(quick):
     assert "Ours-TSp" in (out / "table1.md").read_text() and "HiRes" in (out / "table2.md").read_text()
     # the salient region is the top quarter of the fluid by the reference's F, not the ties of s = 1
     import imageio.v3 as iio
-    rank = np.load(job_dir(out, "single-dam", cfg.n_stars[0], "hires") / "saliency_rank.npy")
-    mask = iio.imread(out / "compare" / tag / "mask-salient.png")[..., 0] > 127
+    rank = np.load(job_dir(out, "single-dam", cfg.n_stars[0], 0, "hires") / "saliency_rank.npy")
+    mask = iio.imread(out / "compare" / tag / "seed0" / "mask-salient.png")[..., 0] > 127
     assert mask.shape == rank.shape and not mask[~np.isfinite(rank)].any()
     assert 0.25 <= mask.sum() / np.isfinite(rank).sum() < 0.27
     assert "ranked by the HiRes saliency F" in (out / "table1.md").read_text()
@@ -76,15 +161,39 @@ def test_quick_preset_tables_are_complete_and_sane(quick):
 def test_eval_resumes_and_refuses_another_configuration(quick):
     cfg, out, _ = quick
     before = (out / "table2.json").read_text()
-    d = job_dir(out, cfg.scenes[0], cfg.n_stars[0], "lores")
+    d = job_dir(out, cfg.scenes[0], cfg.n_stars[0], 0, "lores")
     stamp = (d / "result.json").stat().st_mtime_ns
-    (job_dir(out, cfg.scenes[0], cfg.n_stars[0], "fovfluid") / "result.json").unlink()   # an interrupted run
+    (job_dir(out, cfg.scenes[0], cfg.n_stars[0], 0, "fovfluid") / "result.json").unlink()   # an interrupted run
     run_eval(cfg, out, progress=False)
     assert (d / "result.json").stat().st_mtime_ns == stamp                             # finished: not recomputed
-    assert (job_dir(out, cfg.scenes[0], cfg.n_stars[0], "fovfluid") / "result.json").exists()
+    assert (job_dir(out, cfg.scenes[0], cfg.n_stars[0], 0, "fovfluid") / "result.json").exists()
     assert json.loads((out / "table2.json").read_text())["rows"][0]["method"] == json.loads(before)["rows"][0]["method"]
     with pytest.raises(ConfigError, match="another configuration"):
         run_eval(eval_config("quick", frames=50), out, progress=False)
+
+
+def test_paper_ordering_counts_a_pair_only_when_the_intervals_do_not_overlap():
+    from vipfluid.eval.paper import comparison_markdown, order_compare, verdict
+    paper = {"lores": 1.0, "fovfluid": 2.0, "vip": 3.0}
+    ours = {"lores": (10.0, 9.0, 11.0), "fovfluid": (10.5, 10.0, 11.5), "vip": (12.5, 12.0, 13.0)}
+    c = order_compare(ours, paper)
+    assert c["tie"] == ["LoRes ~ FovFluid (paper <)"] and c["differ"] == []
+    assert c["agree"] == ["LoRes < Ours", "FovFluid < Ours"]
+    assert verdict(c) == "agrees; tie: LoRes ~ FovFluid (paper <)"
+    ours["vip"] = (5.0, 4.0, 6.0)                                      # clearly below both, the paper has it above
+    assert verdict(order_compare(ours, paper)) == ("differs: LoRes > Ours (paper <); FovFluid > Ours (paper <); "
+                                                   "tie: LoRes ~ FovFluid (paper <)")
+    assert verdict(order_compare({"lores": (1.0, None, None)}, paper)) == "–"      # nothing to compare
+    # one seed (no interval): the single values are compared, equal ones tie
+    assert verdict(order_compare({"lores": (1.0, None, None), "fovfluid": (1.0, None, None)}, paper)) == \
+        "tie: LoRes ~ FovFluid (paper <)"
+    t1 = [{"scene": "faucet", "n_star": 16000, "method": m, "psnr_fovea": v, "psnr_fovea_ci_low": v - 1,
+           "psnr_fovea_ci_high": v + 1} for m, v in zip(("lores", "fovfluid", "vip", "vip-tsp"), (30.0, 29.5, 33.0, 33.5))]
+    line = next(ln for ln in comparison_markdown(t1, []).splitlines() if ln.startswith("| PSNR@fov"))
+    assert line.startswith("| PSNR@fov | 30.00±1.00 / 29.50±1.00 / 33.00±1.00 / 33.50±1.00 |")
+    # FovFluid 29.5±1 < Ours-TSp 33.5±1 against the paper's 32.86 > 32.72; the overlapping pairs tie
+    assert line.endswith("| differs: FovFluid < Ours-TSp (paper >); tie: LoRes ~ FovFluid (paper <); "
+                         "Ours ~ Ours-TSp (paper >) |")
 
 
 def test_paper_ordering_lists_only_reversed_pairs():
@@ -105,3 +214,40 @@ def test_paper_ordering_lists_only_reversed_pairs():
     md = comparison_markdown(t1, [])
     assert "## Faucet, n* = 16k" in md
     assert "| PSNR@fov | 30.00 / 29.00 / 31.00 / 31.00 | 31.89 / 32.86 / 32.90 / 32.72 | differs: LoRes > FovFluid" in md
+
+
+def test_dask_executor_gives_the_local_tables(tmp_path):
+    """A reduced evaluation (one scene, n* = 200, 6 frames, 64x36 px, HiRes and LoRes, seed 1) on a
+    2-worker Dask LocalCluster: the same Table 1 and model-clock rows of Table 2 as the local
+    executor, bit for bit. The Dask run also holds a half-written job (redone) and a scene whose
+    HiRes fails: one line, its LoRes not started, the other runs kept for the report."""
+    pytest.importorskip("distributed", reason="dask is in the test extra; install .[test]")
+    from vipfluid.eval.harness import EvalError
+    kw = dict(n_stars=[200], methods=["hires", "lores"], frames=6, checkpoint=3, compare_after=2, width=64, height=36,
+              figure_every=3, seeds=[1])
+    t0 = time.perf_counter()
+    run_eval(eval_config("quick", **kw), tmp_path / "local", progress=False)
+    t_local = time.perf_counter() - t0
+    dcfg = eval_config("quick", scenes=["single-dam", "no-such-scene"], **kw)
+    half = job_dir(tmp_path / "dask", "single-dam", 200, 1, "lores")
+    (tmp_path / "dask").mkdir()
+    from vipfluid.eval.harness import prepare
+    prepare(dcfg, tmp_path / "dask", force=False)
+    half.mkdir(parents=True)
+    (half / "frames.npy").write_bytes(b"half")                       # an interrupted job: no result.json
+    with pytest.raises(EvalError) as err:
+        run_eval(dcfg, tmp_path / "dask", progress=False, executor="dask", workers=2)
+    msg = str(err.value)
+    assert "no-such-scene@200 seed 1 hires failed" in msg and "\n" not in msg and "1 more job(s) not finished" in msg
+    assert not job_dir(tmp_path / "dask", "no-such-scene", 200, 1, "lores").exists()   # waited for its HiRes
+    assert not (half / "frames.npy").exists() and (half / "result.json").exists()
+    s = run_eval(dcfg, tmp_path / "dask", report_only=True)
+    assert s["missing"] == ["no-such-scene@200 seed 1"]
+    res = json.loads((half / "result.json").read_text())
+    assert res["seed"] == 1 and res["config"]["seed"] == 1              # the job ran with its seed
+    for table, same in (("table1", lambda k: True), ("table2", lambda k: "_wall" not in k)):
+        a, b = (json.loads((tmp_path / d / f"{table}.json").read_text())["rows"] for d in ("local", "dask"))
+        assert [r["method"] for r in a] == [r["method"] for r in b] == ["lores", "hires"]
+        for ra, rb in zip(a, b):
+            assert {k: v for k, v in ra.items() if same(k)} == {k: v for k, v in rb.items() if same(k)}, table
+    print(f"local executor {t_local:.1f} s, whole test {time.perf_counter() - t0:.1f} s")

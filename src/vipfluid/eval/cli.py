@@ -14,8 +14,31 @@ def _list(kind):
     return f
 
 
+def _seeds(s):
+    """--seeds K (a count from --seed) or --seeds A,B,C (these seeds)."""
+    if "," in s:
+        return _list(int)(s)
+    return int(s)
+
+
+_seeds.__name__ = "count or comma-separated list"
+
+EPILOG = """\
+seeds: every seed is a full set of runs with its own HiRes reference; every table cell is the mean
+over the seeds with its 95 % interval (Student t; one seed: no interval, n/a); paper.md ranks two
+methods only where their intervals do not overlap, a tie otherwise (one seed: the single values).
+executors: local runs the jobs here one after the other; dask runs each job (still one process) as a
+Dask task, HiRes of a (scene, n*, seed) before the methods compared with it, on a LocalCluster of
+--workers here or on the cluster at --scheduler (e.g. dask-jobqueue on Slurm/PBS: docs/eval.md).
+FLIP (Table 1) and the dask executor need the eval extra: pip install 'vipfluid[eval]'."""
+
+
 def add_parser(sub) -> None:
-    e = sub.add_parser("eval", help="reproduce the paper's Tables 1 and 2 with figures (resumable)")
+    import argparse
+    e = sub.add_parser("eval", help="reproduce the paper's Tables 1 and 2 with figures (resumable)",
+                       description="Reproduce the paper's Tables 1 and 2 (§5.2) with figures: one resumable run per\n"
+                                   "(scene, n*, seed, method) under --out, then the tables, figures and report.",
+                       epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     e.add_argument("--preset", default="paper", help="paper | quick (small n*, few frames: minutes on 2 cores)")
     e.add_argument("--scenes", type=_list(str), default=None, help="e.g. single-dam,jet-impact,faucet")
     e.add_argument("--n-star", type=_list(int), default=None, dest="n_stars", help="e.g. 16000,32000")
@@ -26,6 +49,15 @@ def add_parser(sub) -> None:
     e.add_argument("--height", type=int, default=None)
     e.add_argument("--arch", default=None, choices=["cpu", "cuda", "vulkan", "auto"])
     e.add_argument("--temporal", default=None, metavar="FILE", help="temporal settings (model clock, PTPE a, b) for every run")
+    e.add_argument("--seed", type=int, default=None, help="the first seed (default 0)")
+    e.add_argument("--seeds", type=_seeds, default=None,
+                   help="K: K seeds from --seed (default 1), or A,B,C: these seeds; tables give mean and 95%% interval")
+    e.add_argument("--executor", default="local", choices=["local", "dask"],
+                   help="local: here, one job after the other (default); dask: each job a Dask task")
+    e.add_argument("--workers", type=int, default=None,
+                   help="--executor dask: jobs at once on a LocalCluster here (default 2)")
+    e.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run the jobs on the Dask cluster at ADDRESS (tcp://host:8786; implies --executor dask)")
     e.add_argument("--out", required=True)
     e.add_argument("--force", action="store_true", help="start again in a DIR that holds another evaluation")
     e.add_argument("--report", action="store_true",
@@ -38,19 +70,23 @@ def run(args) -> int:
     from ..config import ConfigError
     from .config import eval_config
     from .harness import EvalError, run_eval
-    for name in ("frames", "checkpoint", "width", "height"):
+    for name in ("frames", "checkpoint", "width", "height", "workers"):
         v = getattr(args, name)
         if v is not None and v < 1:
             raise ConfigError(f"--{name}: expected a positive integer, got {v}")
+    if args.seed is not None and args.seed < 0:
+        raise ConfigError(f"--seed: expected a non-negative integer, got {args.seed}")
     temporal = load_temporal(args.temporal) if args.temporal else None
     cfg = eval_config(args.preset, scenes=args.scenes, n_stars=args.n_stars, methods=args.methods, frames=args.frames,
-                      checkpoint=args.checkpoint, width=args.width, height=args.height, arch=args.arch, temporal=temporal)
+                      checkpoint=args.checkpoint, width=args.width, height=args.height, arch=args.arch, temporal=temporal,
+                      seed=args.seed, seeds=args.seeds)
     from ..scenes import load_scene
     for s in cfg.scenes:
         load_scene(s)                                  # a bad scene fails before anything runs
     try:
         s = run_eval(cfg, args.out, force=args.force, progress=not args.quiet, report_only=args.report,
-                     command="vipfluid " + " ".join(sys.argv[1:]))
+                     command="vipfluid " + " ".join(sys.argv[1:]), executor=args.executor, workers=args.workers,
+                     scheduler=args.scheduler)
     except EvalError as err:
         print(f"vipfluid: error: {err}", file=sys.stderr)
         return 1

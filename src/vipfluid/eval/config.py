@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 
 from ..config import ConfigError, StrictModel, validate
 from ..methods import METHODS
@@ -30,10 +30,36 @@ class EvalConfig(StrictModel):
     fovea_deg: Annotated[float, Field(gt=0, lt=90)] = 7.5
     """Radius of the foveal region of PSNR-fovea (§5.1: a 15° field)."""
     seed: Annotated[int, Field(ge=0)] = 0
+    """The first seed (Simulation seed: the initial jitter and every later random choice)."""
+    seeds: Annotated[int, Field(ge=1, le=1000)] | list[Annotated[int, Field(ge=0)]] = 1
+    """How many seeds (seed, seed + 1, ...) or which ones (a list; its first is ``seed``). Every seed
+    is a full set of runs with its own HiRes reference; the tables give the mean over seeds with a
+    95 % Student-t interval (docs/decisions/eval-seeds.md)."""
     gaze: str = "center"
     arch: Literal["cpu", "cuda", "vulkan", "auto"] = "cpu"
     temporal: dict = Field(default_factory=dict)
     """TemporalConfig overrides for every run (the default model clock models the paper's GPU)."""
+
+    @model_validator(mode="before")
+    @classmethod
+    def _first_seed(cls, data):
+        # a list of seeds names the first one: ``seed`` follows it (or must agree with it)
+        if isinstance(data, dict) and isinstance(data.get("seeds"), (list, tuple)) and data["seeds"]:
+            first = data["seeds"][0]
+            if data.get("seed") is not None and data["seed"] != first and isinstance(first, int):
+                raise ValueError(f"seed ({data['seed']}) must be the first of seeds ({first}) when seeds is a list")
+            data = {**data, "seed": first}
+        return data
+
+    @field_validator("seeds")
+    @classmethod
+    def _distinct(cls, v):
+        if isinstance(v, list):
+            if not v:
+                raise ValueError("expected at least one seed")
+            if len(set(v)) != len(v):
+                raise ValueError("each seed at most once")
+        return v
 
     @model_validator(mode="after")
     def _consistent(self):
@@ -51,6 +77,18 @@ class EvalConfig(StrictModel):
     @property
     def compare_frame(self) -> int:
         return self.checkpoint_frame + self.compare_after
+
+    @property
+    def seed_list(self) -> list[int]:
+        """The seeds of the evaluation, the first being ``seed``."""
+        return list(self.seeds) if isinstance(self.seeds, list) else [self.seed + k for k in range(self.seeds)]
+
+    def identity(self) -> dict:
+        """What a resumed evaluation must match: the configuration with the seeds spelled out
+        (``seeds=3`` from seed 0 and ``seeds=[0, 1, 2]`` are the same evaluation)."""
+        d = self.model_dump(mode="json")
+        d["seeds"] = self.seed_list
+        return d
 
 
 PRESETS = {

@@ -1,4 +1,4 @@
-"""One evaluation run: a (scene, n*, method) simulated from the initial state for ``frames``
+"""One evaluation run: a (scene, n*, seed, method) simulated from the initial state for ``frames``
 frames (Table 2, SSIM-cumul), then, for every method but HiRes, from HiRes's checkpoint for
 ``compare_after`` frames (Table 1). Runs in its own process (``python -m vipfluid.eval.job
 SPEC.json``) so that every run starts with a fresh Taichi and its memory is returned.
@@ -80,6 +80,7 @@ def run(spec: dict) -> dict:
 
     cfg = EvalConfig.model_validate(spec["config"])
     scene, n_star, method = spec["scene"], int(spec["n_star"]), spec["method"]
+    seed = int(spec.get("seed", cfg.seed))
     out, ref_dir = Path(spec["dir"]), Path(spec["reference_dir"])
     out.mkdir(parents=True, exist_ok=True)
     backend.init(cfg.arch)
@@ -89,7 +90,7 @@ def run(spec: dict) -> dict:
     if not is_ref:
         ck = np.load(ref_dir / "checkpoint.npz")
         capacity = int(len(ck["x"]) * 1.25) + 1024
-    sim = Simulation(scene, n_star=n_star, method=method, seed=cfg.seed, arch=cfg.arch, gaze=cfg.gaze,
+    sim = Simulation(scene, n_star=n_star, method=method, seed=seed, arch=cfg.arch, gaze=cfg.gaze,
                      view_size=(W, H), temporal=cfg.temporal, capacity=capacity)
     sim.keep_saliency = sim.method.policy == "vip"
     N = sim.cfg.n_levels
@@ -152,8 +153,9 @@ def run(spec: dict) -> dict:
     write_png(out / "compare.png", img)
     q = quality(ref_img, img, sal, gaze_px, fovea_px)
     q["ssim_cumul"] = 1.0 if is_ref else float(np.mean(ssims))
-    result = {"scene": scene, "n_star": n_star, "method": method, "rows": rows, "ssim_per_frame": ssims,
-              "quality": q, "conversion": conversion, "run_s": run_s, "arch": sim.arch,
+    import platform
+    result = {"scene": scene, "n_star": n_star, "seed": seed, "method": method, "rows": rows, "ssim_per_frame": ssims,
+              "quality": q, "conversion": conversion, "run_s": run_s, "arch": sim.arch, "host": platform.node(),
               "temporal": sim.temporal_cfg.model_dump(mode="json"), "config": sim.describe()}
     write_json_atomic(out / "result.json", result)
     return result

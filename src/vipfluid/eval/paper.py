@@ -5,8 +5,8 @@ Rendering", §5.2). The paper's Table 1 is at n* = 32k ("with a baseline particl
 n* = 32k", §5.2.1); its Table 2 has n* = 16k and 32k. The
 comparison is about *orderings*: absolute values cannot match (another renderer, resolution,
 display and machine), but which method is better than which should. For every row it lists the
-pairs of methods whose order differs from the paper's; a pair tied on one side is a tie, not a
-disagreement.
+pairs of methods whose order differs from the paper's, counting a pair only when the intervals of
+our mean over seeds do not overlap (a tie otherwise); a pair the paper ties is not counted.
 """
 from __future__ import annotations
 
@@ -74,26 +74,63 @@ def _num(v) -> float | None:
     return v if math.isfinite(v) else None
 
 
-def order_diff(ours: dict, paper: dict, tol: float = 1e-9) -> list[str]:
-    """Pairs of methods (in METHODS order) that both tables rank, ranked the other way round here.
-    ``ours``/``paper``: method -> value (None: no value). Relative differences below ``tol`` are
-    ties and never count as a disagreement."""
+def _interval(v) -> tuple[float, float] | None:
+    """(low, high) of a value: a (mean, low, high) triple with an interval, else the point value."""
+    if isinstance(v, (tuple, list)):
+        mean, lo, hi = (list(v) + [None, None])[:3]
+        mean, lo, hi = _num(mean), _num(lo), _num(hi)
+        if mean is None:
+            return None
+        return (lo, hi) if lo is not None and hi is not None else (mean, mean)
+    x = _num(v)
+    return None if x is None else (x, x)
+
+
+def order_compare(ours: dict, paper: dict, tol: float = 1e-9) -> dict[str, list[str]]:
+    """The pairs of methods (in METHODS order) that both tables have, sorted into ``agree``,
+    ``differ`` and ``tie``. ``ours``: method -> value or (mean, ci_low, ci_high) (None: no
+    value); ``paper``: method -> value. Ours ranks a pair only when the two intervals do not
+    overlap (a value without an interval, one seed, is its own point; relative differences below
+    ``tol`` overlap); otherwise the pair is a ``tie``. A pair the paper ties is not counted."""
     from ..metrics import display_name
-    out = []
-    ms = [m for m in METHODS if _num(ours.get(m)) is not None and _num(paper.get(m)) is not None]
+    out = {"agree": [], "differ": [], "tie": []}
+    ms = [m for m in METHODS if _interval(ours.get(m)) is not None and _num(paper.get(m)) is not None]
     for i, a in enumerate(ms):
         for b in ms[i + 1:]:
-            def sign(t):
-                x, y = _num(t[a]), _num(t[b])
-                if abs(x - y) <= tol * max(abs(x), abs(y), 1e-30):
-                    return 0
-                return 1 if x > y else -1
-            s, p = sign(ours), sign(paper)
-            if s and p and s != p:
+            (alo, ahi), (blo, bhi) = _interval(ours[a]), _interval(ours[b])
+            eps = tol * max(abs(alo), abs(ahi), abs(blo), abs(bhi), 1e-30)
+            s = 1 if alo > bhi + eps else -1 if ahi < blo - eps else 0
+            x, y = _num(paper[a]), _num(paper[b])
+            p = 0 if abs(x - y) <= tol * max(abs(x), abs(y), 1e-30) else (1 if x > y else -1)
+            if not p:
+                continue
+            prel = ">" if p > 0 else "<"
+            if not s:
+                out["tie"].append(f"{display_name(a)} ~ {display_name(b)} (paper {prel})")
+            elif s == p:
+                out["agree"].append(f"{display_name(a)} {prel} {display_name(b)}")
+            else:
                 rel = ">" if s > 0 else "<"
-                prel = ">" if p > 0 else "<"
-                out.append(f"{display_name(a)} {rel} {display_name(b)} (paper {prel})")
+                out["differ"].append(f"{display_name(a)} {rel} {display_name(b)} (paper {prel})")
     return out
+
+
+def order_diff(ours: dict, paper: dict, tol: float = 1e-9) -> list[str]:
+    """The pairs ranked the other way round from the paper (order_compare's ``differ``)."""
+    return order_compare(ours, paper, tol)["differ"]
+
+
+def verdict(c: dict[str, list[str]]) -> str:
+    """A row's ordering verdict: "agrees", "differs: ...", with "tie: ..." for the pairs whose
+    intervals overlap; "–" when there is no pair to compare."""
+    parts = []
+    if c["differ"]:
+        parts.append("differs: " + "; ".join(c["differ"]))
+    elif c["agree"]:
+        parts.append("agrees")
+    if c["tie"]:
+        parts.append("tie: " + "; ".join(c["tie"]))
+    return "; ".join(parts) if parts else "–"
 
 
 def _fmt(v, key: str) -> str:
@@ -109,12 +146,26 @@ def _fmt(v, key: str) -> str:
     return f"{v:.2f}"
 
 
+def _ours(v, key: str) -> str:
+    if isinstance(v, (tuple, list)):
+        mean, lo, hi = v
+        text = _fmt(mean, key)
+        if _num(mean) is not None and _num(lo) is not None and _num(hi) is not None:
+            half = (_num(hi) - _num(lo)) / 2
+            text += "±" + (f"{half / 1e3:.1f}k" if key.startswith("particles") else
+                           f"{half:.3f}" if key.startswith("ssim") else f"{half:.2f}")
+        return text
+    return _fmt(v, key)
+
+
 def _line(label: str, key: str, ours: dict, paper: dict, methods) -> str:
-    diff = order_diff(ours, paper)
-    verdict = "agrees" if not diff else "differs: " + "; ".join(diff)
-    o = " / ".join(_fmt(ours.get(m), key) for m in methods)
+    o = " / ".join(_ours(ours.get(m), key) for m in methods)
     p = " / ".join(_fmt(paper.get(m), key) for m in methods)
-    return f"| {label} | {o} | {p} | {verdict} |"
+    return f"| {label} | {o} | {p} | {verdict(order_compare(ours, paper))} |"
+
+
+def _triple(r: dict, key: str):
+    return (r.get(key), r.get(f"{key}_ci_low"), r.get(f"{key}_ci_high"))
 
 
 def comparison_markdown(t1: list[dict], t2: list[dict], resolution: str | None = None) -> str:
@@ -123,8 +174,11 @@ def comparison_markdown(t1: list[dict], t2: list[dict], resolution: str | None =
     from ..metrics.tables import scene_name
     lines = ["# Against the paper's Tables 1 and 2", "",
              "Ours and the paper's values side by side, methods in the order LoRes / FovFluid / Ours / Ours-TSp "
-             "(/ HiRes). *Ordering*: the pairs of methods ranked the other way round from the paper (a tie on "
-             "either side is not counted). Absolute values are not expected to match (renderer, resolution, "
+             "(/ HiRes); ours is the mean over the seeds ± the half-width of its 95 % interval (Student t; no ± with "
+             "one seed). *Ordering*: for each pair of methods the paper ranks, ours agrees or differs only where "
+             "the two intervals do not overlap, and is a *tie* otherwise (with one seed there is no interval: the "
+             "single values are compared); pairs the paper ties are not counted. \"differs\" lists the pairs ranked "
+             "the other way round. Absolute values are not expected to match (renderer, resolution, "
              f"display and machine differ). The paper's Table 1 is at n* = {TABLE1_N_STAR // 1000}k only; ours "
              "is compared with it whatever our n*. Generated by `vipfluid eval` (src/vipfluid/eval/paper.py).", ""]
     q_methods = METHODS[:4]
@@ -136,7 +190,7 @@ def comparison_markdown(t1: list[dict], t2: list[dict], resolution: str | None =
             lines += [f"Table 1 (paper: n* = {TABLE1_N_STAR // 1000}k){res}", "",
                       "| row | ours | paper | ordering |", "|---|---|---|---|"]
             for key, label in TABLE1_ROWS.items():
-                ours = {m: r.get(key) for m, r in rows1.items() if m in q_methods}
+                ours = {m: _triple(r, key) for m, r in rows1.items() if m in q_methods}
                 paper = dict(zip(q_methods, TABLE1[scene][key]))
                 lines.append(_line(label, key, ours, paper, q_methods))
             lines.append("")
@@ -146,7 +200,7 @@ def comparison_markdown(t1: list[dict], t2: list[dict], resolution: str | None =
             lines += [f"Table 2 (paper: n* = {n // 1000}k){res}", "",
                       "| row | ours | paper | ordering |", "|---|---|---|---|"]
             for key, (pkey, label) in TABLE2_ROWS.items():
-                ours = {m: r.get(key) for m, r in rows2.items()}
+                ours = {m: _triple(r, key) for m, r in rows2.items()}
                 paper = dict(zip(METHODS, ref[pkey]))
                 lines.append(_line(label, key, ours, paper, METHODS))
             lines.append("")

@@ -35,37 +35,129 @@ def perf_row(res: dict) -> dict:
             "_fps_model": m["fps_mean"]}
 
 
-def table1_quality(cfg: EvalConfig, out: Path, scene: str, n: int, res: dict) -> dict:
-    """Table 1's PSNRs and SSIM-static of every method, recomputed from the compared frames kept as
-    PNG (runs/.../compare.png, HiRes reference.png) and the reference's regions, so the table always
-    follows the current masks; the masks are written to compare/SCENE@N/mask-*.png (white = in)."""
-    from ..metrics import fovea_radius_px
+def table1_quality(cfg: EvalConfig, out: Path, scene: str, n: int, seed: int, res: dict) -> dict:
+    """Table 1's PSNRs, FLIPs and SSIM-static of every method for one seed, recomputed from the
+    compared frames kept as PNG (runs/.../compare.png, HiRes reference.png) and the reference's
+    regions, so the table always follows the current masks; the masks are written to
+    compare/SCENE@N/seedS/mask-*.png (white = in). FLIP's error map is taken on the whole image
+    and averaged over each region (docs/decisions/eval-flip.md)."""
+    from ..metrics import camera_ppd, flip_map, fovea_radius_px, masked_mean, read_png
     from ..render.io import write_png
-    from .layout import job_dir
-    from ..metrics import read_png
+    from .layout import compare_dir, job_dir
     from .job import quality, quality_masks, salient_rank
-    ref_dir = job_dir(out, scene, n, "hires")
+    ref_dir = job_dir(out, scene, n, seed, "hires")
     ref = read_png(ref_dir / "reference.png")
     meta = json.loads((ref_dir / "reference.json").read_text())
     H, W = ref.shape[:2]
     gaze_px = (meta["gaze_uv"][0] * W, meta["gaze_uv"][1] * H)
     from ..scenes import load_scene
-    fovea_px = fovea_radius_px(load_scene(scene).camera.fov_y_deg, H, cfg.fovea_deg)   # as the job's camera_for
+    fov_y = load_scene(scene).camera.fov_y_deg
+    fovea_px = fovea_radius_px(fov_y, H, cfg.fovea_deg)   # as the job's camera_for
+    ppd = camera_ppd(fov_y, H)
     rank, rank_name = salient_rank(ref_dir)
-    cdir = out / "compare" / f"{scene}@{n}"
+    cdir = compare_dir(out, scene, n, seed)
     cdir.mkdir(parents=True, exist_ok=True)
-    for k, m in quality_masks((H, W), rank, gaze_px, fovea_px).items():
+    masks = quality_masks((H, W), rank, gaze_px, fovea_px)
+    for k, m in masks.items():
         if m is not None:
             write_png(cdir / f"mask-{k}.png", np.repeat((m * 255).astype(np.uint8)[..., None], 3, axis=-1))
-    q = {m: quality(ref, read_png(job_dir(out, scene, n, m) / "compare.png"), rank, gaze_px, fovea_px) for m in res}
-    for v in q.values():
-        v["salient_rank"] = rank_name
+    q = {}
+    for m in res:
+        img = read_png(job_dir(out, scene, n, seed, m) / "compare.png")
+        q[m] = quality(ref, img, rank, gaze_px, fovea_px)
+        err = flip_map(ref, img, ppd)
+        q[m].update({f"flip_{k}": masked_mean(err, mask) for k, mask in masks.items()})
+        q[m]["salient_rank"] = rank_name
+        q[m]["flip_ppd"] = ppd
     return q
 
 
-def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | None = None, ran: int = 0) -> dict:
+T1_METRICS = ("psnr_fovea", "psnr_salient", "psnr_overall", "flip_fovea", "flip_salient", "flip_overall",
+              "ssim_static", "ssim_cumul")
+T2_METRICS = ("particles_mean", "particles_std", "ms_wall", "ms_model", "fps_std_wall", "fps_std_model",
+              "tau_wall", "tau_model", "speedup_wall", "speedup_model")
+
+
+def over_seeds(per_seed: dict[int, dict], metrics) -> dict:
+    """One table row from the rows of each seed (same scene, n*, method): every metric's mean and
+    95 % interval over the seeds (metrics/stats.py), n_seeds and the seeds."""
+    from ..metrics.stats import mean_ci
+    seeds = sorted(per_seed)
+    first = per_seed[seeds[0]]
+    row = {"scene": first["scene"], "n_star": first["n_star"], "method": first["method"],
+           "n_seeds": len(seeds), "seeds": seeds}
+    for k in metrics:
+        row[k], row[f"{k}_ci_low"], row[f"{k}_ci_high"] = mean_ci([per_seed[s].get(k) for s in seeds])
+    if "capped" in first:
+        row["capped"] = sorted(set().union(*(per_seed[s]["capped"] for s in seeds)))
+    return row
+
+
+def _figures(cfg: EvalConfig, out: Path, scene: str, n: int, seed: int, res: dict, rows: dict, figs: Path) -> list:
+    """The series plot and the Figure 6/7/8-like images of one (scene, n*) from one seed's runs."""
+    from ..temporal import TemporalConfig
+    from .layout import compare_dir, job_dir
+    tag = f"{scene}@{n}"
+    cdir = compare_dir(out, scene, n, seed)
+    of_seed = f" (seed {seed})" if len(cfg.seed_list) > 1 else ""
+    series = {}
+    for m, r in res.items():
+        tc = TemporalConfig.model_validate(r["temporal"])
+        rr = r["rows"]
+        series[m] = {"particles": np.array([x["particles"] for x in rr], float),
+                     "ms_wall": np.array([x["wall_ms"] for x in rr], float),
+                     "ms_model": tc.frames_ms([x["particles"] for x in rr], [x["active_fraction"] for x in rr]),
+                     "tau": np.array([x["tau"] if x["tau"] is not None and math.isfinite(x["tau"]) else np.nan
+                                      for x in rr], float)}
+        series[m]["ms_wall"][0] = np.nan      # JIT compilation
+    p_series = plot_series(series, figs / f"{tag}-series.png", keys=("particles", "ms_wall", "ms_model", "tau"),
+                           title=f"{scene}, n* = {n}{of_seed}: particles, frame time (wall, model clock), PTPE tau "
+                                 f"(window of {cfg.temporal.get('window', 30)} frames, {res['hires']['temporal']['clock']} clock)")
+    # ---- Figure 7-like: methods x frames, shaded rows then saliency rows
+    import imageio.v3 as iio
+    frames = list(range(cfg.figure_every, cfg.frames + 1, cfg.figure_every))
+    cells, labels = [], []
+    for m in cfg.methods:
+        d = job_dir(out, scene, n, seed, m)
+        cells.append([iio.imread(d / f"shaded_{k:05d}.png") for k in frames])
+        labels.append(display_name(m))
+    for m in cfg.methods:
+        d = job_dir(out, scene, n, seed, m)
+        if (d / f"saliency_{frames[0]:05d}.png").exists():
+            cells.append([iio.imread(d / f"saliency_{k:05d}.png") for k in frames])
+            labels.append(f"{display_name(m)} saliency")
+        elif m == "fovfluid":
+            cells.append([iio.imread(d / f"level_{k:05d}.png") for k in frames])
+            labels.append("FovFluid levels")
+    p7 = image_grid(cells, figs / f"{tag}-figure7.png", row_labels=labels, col_labels=[f"frame {k}" for k in frames],
+                    title=f"{scene}, n* = {n}{of_seed}: rendering and saliency every {cfg.figure_every} frames")
+    # ---- Figure 8-like: the compared frame, and the difference to the reference
+    refimg = iio.imread(cdir / "reference.png").astype(float)
+    row_img, row_diff = [refimg.astype(np.uint8)], [np.zeros(refimg.shape[:2])]
+    for m in cfg.methods:
+        img = iio.imread(cdir / f"{m}.png").astype(float)
+        row_img.append(img.astype(np.uint8))
+        row_diff.append(np.clip(np.abs(img - refimg).mean(-1) / 64.0, 0, 1))
+    cols = ["HiRes reference"] + [f"{display_name(m)} ({q['psnr_overall']:.1f} dB)" for m, q in
+                                  ((m, res[m]["quality"]) for m in cfg.methods)]
+    p8 = image_grid([row_img, row_diff], figs / f"{tag}-figure8.png", row_labels=["frame", "|difference| x4"],
+                    col_labels=cols, title=f"{scene}, n* = {n}{of_seed}: frame {cfg.compare_frame}, "
+                                           f"{cfg.compare_after} frames after the HiRes checkpoint")
+    # ---- Figure 6: the model with the methods' (mu, delta) on the model clock
+    pts = {display_name(m): (row["_fps_model"], row["fps_std_model"]) for m, row in rows.items()
+           if row["_fps_model"] is not None}
+    tc = res["hires"]["temporal"]
+    p6 = ptpe_heatmap(figs / f"{tag}-figure6.png", a=tc["ptpe_a"], b=tc["ptpe_b"], points=pts,
+                      title=f"{scene}, n* = {n}{of_seed}: PTPE model (Eq. 11) and the methods on the model clock")
+    return [p_series, p7, p8, p6]
+
+
+def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | None = None, ran: int = 0,
+              executor: str | None = None) -> dict:
+    """Tables 1 and 2 (mean and interval over the seeds finished so far), the compared frames,
+    the figures (first finished seed), paper.md and report.md."""
     from ..io.output import machine_info, write_atomic
-    from .layout import job_dir
+    from .layout import compare_dir, job_dir
     info = json.loads((out / "eval.json").read_text()).get("machine") or machine_info()
     t1, t2 = [], []
     run_s = 0.0                                 # machine time of every finished run, whichever invocation ran it
@@ -73,104 +165,77 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
     figs.mkdir(exist_ok=True)
     fig_links = []
     missing = []
+    old_refs, ppds, hosts, clock = [], set(), set(), None
     for scene in cfg.scenes:
         for n in cfg.n_stars:
             tag = f"{scene}@{n}"
-            if not all((job_dir(out, scene, n, m) / "result.json").exists() for m in cfg.methods):
-                missing.append(tag)            # not finished yet (--report on a partial evaluation)
+            s1: dict[str, dict[int, dict]] = {m: {} for m in cfg.methods}     # method -> seed -> row
+            s2: dict[str, dict[int, dict]] = {m: {} for m in cfg.methods}
+            for seed in cfg.seed_list:
+                if not all((job_dir(out, scene, n, seed, m) / "result.json").exists() for m in cfg.methods):
+                    missing.append(f"{tag} seed {seed}")     # not finished yet (--report on a partial evaluation)
+                    continue
+                res = {m: json.loads((job_dir(out, scene, n, seed, m) / "result.json").read_text())
+                       for m in cfg.methods}
+                run_s += sum(r.get("run_s", 0.0) for r in res.values())
+                hosts.update(r["host"] for r in res.values() if r.get("host"))
+                clock = clock or res["hires"]["temporal"]
+                # ---- Table 1: from the kept PNGs and the reference's masks (written beside them)
+                qual = table1_quality(cfg, out, scene, n, seed, res)
+                for m, r in res.items():
+                    q = qual[m]
+                    s1[m][seed] = {"scene": scene, "n_star": n, "method": m,
+                                   **{k: q[k] for k in T1_METRICS if k != "ssim_cumul"},
+                                   "ssim_cumul": r["quality"]["ssim_cumul"], "capped": q["capped"]}
+                    ppds.add(round(q["flip_ppd"], 2))
+                if qual["hires"]["salient_rank"] == "s":
+                    old_refs.append(f"{tag} seed {seed}")
+                # ---- Table 2
+                rows = {m: perf_row(r) for m, r in res.items()}
+                ref = rows["hires"]
+                for m, row in rows.items():
+                    row["speedup_wall"] = ref["ms_wall"] / row["ms_wall"] if m != "hires" else None
+                    row["speedup_model"] = ref["ms_model"] / row["ms_model"] if m != "hires" else None
+                    s2[m][seed] = {k: v for k, v in row.items() if not k.startswith("_")}
+                # ---- compared frames, beside the tables
+                cdir = compare_dir(out, scene, n, seed)
+                cdir.mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(job_dir(out, scene, n, seed, "hires") / "reference.png", cdir / "reference.png")
+                shutil.copyfile(job_dir(out, scene, n, seed, "hires") / "saliency.png", cdir / "reference-saliency.png")
+                for m in res:
+                    shutil.copyfile(job_dir(out, scene, n, seed, m) / "compare.png", cdir / f"{m}.png")
+                if not any(t == tag for t, _ in fig_links):          # the figures: the first finished seed
+                    fig_links.append((tag, _figures(cfg, out, scene, n, seed, res, rows, figs)))
+            if not s1["hires"]:
                 continue
-            res = {m: json.loads((job_dir(out, scene, n, m) / "result.json").read_text()) for m in cfg.methods}
-            run_s += sum(r.get("run_s", 0.0) for r in res.values())
-            # ---- Table 1: from the kept PNGs and the reference's masks (written beside them)
-            qual = table1_quality(cfg, out, scene, n, res)
-            for m, r in res.items():
-                q = qual[m]
-                t1.append({"scene": scene, "n_star": n, "method": m, **{k: q[k] for k in
-                           ("psnr_fovea", "psnr_salient", "psnr_overall", "ssim_static")},
-                           "ssim_cumul": r["quality"]["ssim_cumul"], "capped": q["capped"], "_rank": q["salient_rank"]})
-            # ---- Table 2
-            rows = {m: perf_row(r) for m, r in res.items()}
-            ref = rows["hires"]
-            for m, row in rows.items():
-                row["speedup_wall"] = ref["ms_wall"] / row["ms_wall"] if m != "hires" else None
-                row["speedup_model"] = ref["ms_model"] / row["ms_model"] if m != "hires" else None
-            t2.extend({k: v for k, v in row.items() if not k.startswith("_")} for row in rows.values())
-            # ---- compared frames, beside the tables
-            cdir = out / "compare" / tag
-            cdir.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(job_dir(out, scene, n, "hires") / "reference.png", cdir / "reference.png")
-            shutil.copyfile(job_dir(out, scene, n, "hires") / "saliency.png", cdir / "reference-saliency.png")
-            for m in res:
-                shutil.copyfile(job_dir(out, scene, n, m) / "compare.png", cdir / f"{m}.png")
-            # ---- series
-            from ..temporal import TemporalConfig
-            series = {}
-            for m, r in res.items():
-                tc = TemporalConfig.model_validate(r["temporal"])
-                rr = r["rows"]
-                series[m] = {"particles": np.array([x["particles"] for x in rr], float),
-                             "ms_wall": np.array([x["wall_ms"] for x in rr], float),
-                             "ms_model": tc.frames_ms([x["particles"] for x in rr], [x["active_fraction"] for x in rr]),
-                             "tau": np.array([x["tau"] if x["tau"] is not None and math.isfinite(x["tau"]) else np.nan
-                                              for x in rr], float)}
-                series[m]["ms_wall"][0] = np.nan      # JIT compilation
-            p_series = plot_series(series, figs / f"{tag}-series.png", keys=("particles", "ms_wall", "ms_model", "tau"),
-                                   title=f"{scene}, n* = {n}: particles, frame time (wall, model clock), PTPE tau "
-                                         f"(window of {cfg.temporal.get('window', 30)} frames, {res['hires']['temporal']['clock']} clock)")
-            # ---- Figure 7-like: methods x frames, shaded rows then saliency rows
-            import imageio.v3 as iio
-            frames = list(range(cfg.figure_every, cfg.frames + 1, cfg.figure_every))
-            cells, labels = [], []
-            for m in cfg.methods:
-                d = job_dir(out, scene, n, m)
-                cells.append([iio.imread(d / f"shaded_{k:05d}.png") for k in frames])
-                labels.append(display_name(m))
-            for m in cfg.methods:
-                d = job_dir(out, scene, n, m)
-                if (d / f"saliency_{frames[0]:05d}.png").exists():
-                    cells.append([iio.imread(d / f"saliency_{k:05d}.png") for k in frames])
-                    labels.append(f"{display_name(m)} saliency")
-                elif m == "fovfluid":
-                    cells.append([iio.imread(d / f"level_{k:05d}.png") for k in frames])
-                    labels.append("FovFluid levels")
-            p7 = image_grid(cells, figs / f"{tag}-figure7.png", row_labels=labels, col_labels=[f"frame {k}" for k in frames],
-                            title=f"{scene}, n* = {n}: rendering and saliency every {cfg.figure_every} frames")
-            # ---- Figure 8-like: the compared frame, and the difference to the reference
-            refimg = iio.imread(cdir / "reference.png").astype(float)
-            row_img, row_diff = [refimg.astype(np.uint8)], [np.zeros(refimg.shape[:2])]
-            for m in cfg.methods:
-                img = iio.imread(cdir / f"{m}.png").astype(float)
-                row_img.append(img.astype(np.uint8))
-                row_diff.append(np.clip(np.abs(img - refimg).mean(-1) / 64.0, 0, 1))
-            cols = ["HiRes reference"] + [f"{display_name(m)} ({q['psnr_overall']:.1f} dB)" for m, q in
-                                          ((m, res[m]["quality"]) for m in cfg.methods)]
-            p8 = image_grid([row_img, row_diff], figs / f"{tag}-figure8.png", row_labels=["frame", "|difference| x4"],
-                            col_labels=cols, title=f"{scene}, n* = {n}: frame {cfg.compare_frame}, "
-                                                   f"{cfg.compare_after} frames after the HiRes checkpoint")
-            # ---- Figure 6: the model with the methods' (mu, delta) on the model clock
-            pts = {display_name(m): (row["_fps_model"], row["fps_std_model"]) for m, row in rows.items()
-                   if row["_fps_model"] is not None}
-            tc = res["hires"]["temporal"]
-            p6 = ptpe_heatmap(figs / f"{tag}-figure6.png", a=tc["ptpe_a"], b=tc["ptpe_b"], points=pts,
-                              title=f"{scene}, n* = {n}: PTPE model (Eq. 11) and the methods on the model clock")
-            fig_links.append((tag, [p_series, p7, p8, p6]))
+            t1.extend(over_seeds(s1[m], T1_METRICS) for m in cfg.methods)
+            t2.extend(over_seeds(s2[m], T2_METRICS) for m in cfg.methods)
     if not t2:
-        raise ConfigError(f"--out: no finished scene and n* in {out} yet")
-    clock = t2 and json.loads((job_dir(out, t2[0]["scene"], t2[0]["n_star"], "hires") / "result.json").read_text())["temporal"]
-    old_refs = sorted({f"{r['scene']}@{r['n_star']}" for r in t1 if r.get("_rank") == "s"})
+        raise ConfigError(f"--out: no finished scene, n* and seed in {out} yet")
     ranked_by_s = f" (ranked by the clamped s for {', '.join(old_refs)}: reference made before F was kept)" if old_refs else ""
-    for r in t1:
-        r.pop("_rank", None)
     machine = f"{info.get('cpu_model', '?')}, {info.get('cpu_count', '?')} CPUs, backend {cfg.arch}"
+    seeds = cfg.seed_list
+    k_done = sorted({r["n_seeds"] for r in t1})
+    seeds_text = (f"Each cell: the mean over {len(seeds)} seeds ({', '.join(map(str, seeds))}; each with its own HiRes "
+                  "reference) and [its 95 % interval] (Student t, k - 1 degrees of freedom; eval-seeds.md)"
+                  + (f"; finished so far: {'-'.join(map(str, k_done))} seed(s)" if k_done != [len(seeds)] else "") + "."
+                  if len(seeds) > 1 else
+                  f"One seed ({seeds[0]}): no interval (n/a); `--seeds K` gives the mean over K seeds and its 95 % interval.")
+    ppd_text = ", ".join(f"{p:g}" for p in sorted(ppds))
     h1 = (f"Quality against HiRes (§5.2.1): {cfg.width}x{cfg.height} px, checkpoint frame {cfg.checkpoint_frame}, "
           f"compared {cfg.compare_after} frames later; PSNR fovea = {cfg.fovea_deg}° radius around the gaze, salient = "
           f"top quarter of the fluid pixels ranked by the HiRes saliency F (Eq. 1, before the clamp to s <= 1; "
-          f"eval-masks.md){ranked_by_s}; SSIM-cumul over frames 1-{cfg.frames}. Machine: {machine}.")
+          f"eval-masks.md){ranked_by_s}; FLIP: NVIDIA's FLIP (LDR) error map at {ppd_text} pixels per degree (the "
+          f"camera's), mean over the same regions (eval-flip.md); SSIM-cumul over frames 1-{cfg.frames}. "
+          f"{seeds_text} Machine: {machine}.")
+    executed = f" Jobs run by: {executor}." if executor else ""
+    on_hosts = f" Runs on {len(hosts)} hosts ({', '.join(sorted(hosts))}): wall columns mix machines." if len(hosts) > 1 else ""
     h2 = (f"Performance (§5.2.2) over {cfg.frames} frames (frame 1, JIT compilation, excluded), view "
           f"{cfg.width}x{cfg.height} px. Wall: median time "
-          f"per frame measured on {machine} (fps δ and τ from every frame). Model: the deterministic model clock, {clock['clock_c0_ms']:.2f} ms + {clock['clock_c1_us']:.4f} us "
+          f"per frame measured on {machine} (fps δ and τ from every frame).{executed}{on_hosts} Model: the deterministic model "
+          f"clock, {clock['clock_c0_ms']:.2f} ms + {clock['clock_c1_us']:.4f} us "
           f"per solved particle + {clock['clock_c2_us']:.4f} us per particle (docs/decisions/temporal-clock.md). "
-          f"tau: Eq. 11 with a = {clock['ptpe_a']}, b = {clock['ptpe_b']} on the run's fps mean and std.")
+          f"tau: Eq. 11 with a = {clock['ptpe_a']}, b = {clock['ptpe_b']} on the run's fps mean and std. {seeds_text}")
     p1 = write_table1(t1, out, h1)
     p2 = write_table2(t2, out, h2)
     from .paper import comparison_markdown
@@ -178,14 +243,15 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
     write_atomic(out / "paper.md", lambda tmp: Path(tmp).write_text(paper_md))
     lines = ["# vipfluid eval", "", f"Command: `{command}`" if command else "", "",
              f"Machine: {machine}; {ran} run(s) computed in this invocation"
-             + (f", {wall_s:.0f} s wall." if wall_s is not None else ".")
+             + (f", {wall_s:.0f} s wall" if wall_s is not None else "")
+             + (f" ({executor})" if executor else "") + "."
              + f" The finished runs took {run_s:.0f} s ({run_s / 3600:.2f} h) in all (sum of their run_s).", "",
              "- [Table 1 (quality)](table1.md) ([csv](table1.csv), [json](table1.json))",
              "- [Table 2 (performance)](table2.md) ([csv](table2.csv), [json](table2.json))",
              "- [Against the paper](paper.md): each row beside the paper's, with the methods' ordering",
-             "- Compared frames: `compare/SCENE@N/reference.png` and `METHOD.png` (recompute the metrics with any tool)",
+             "- Compared frames: `compare/SCENE@N/seedS/reference.png` and `METHOD.png` (recompute the metrics with any tool)",
              "- Configuration and machine: [eval.json](eval.json); each run's full configuration and per-frame "
-             "statistics: `runs/SCENE@N/METHOD/result.json`", ""]
+             "statistics: `runs/SCENE@N/seedS/METHOD/result.json`", ""]
     if missing:
         lines += [f"**Partial evaluation:** not finished yet: {', '.join(missing)} (rerun the command to resume).", ""]
     lines.append(Path(p1["md"]).read_text())
