@@ -77,6 +77,13 @@ def test_old_single_seed_layout_is_moved_and_seeds_may_grow(tmp_path):
     assert json.loads((out / "eval.json").read_text())["layout"] == "runs/SCENE@N/seedS/METHOD"
     prepare(eval_config("quick", seeds=[3, 4]), out, force=False)                # more seeds: the same runs
     assert (job_dir(out, "single-dam", 500, 3, "hires") / "result.json").exists()
+    # --report on an old directory moves its runs too (then finds this one unfinished)
+    old_dir = tmp_path / "old"
+    (old_dir / "runs" / "single-dam@500" / "lores").mkdir(parents=True)
+    (old_dir / "eval.json").write_text(json.dumps({"config": old}))
+    with pytest.raises(ConfigError, match="no finished"):
+        run_eval(cfg, old_dir, report_only=True)
+    assert job_dir(old_dir, "single-dam", 500, 3, "lores").is_dir()
 
 
 def test_mean_over_seeds_and_its_interval():

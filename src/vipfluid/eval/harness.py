@@ -28,7 +28,7 @@ from .config import EvalConfig
 from .executors import EvalError, Job, LocalExecutor, get_executor, run_job
 from .layout import LAYOUT, job_dir, migrate_single_seed
 
-__all__ = ["EvalError", "Job", "finished", "jobs", "prepare", "run_eval", "run_job"]
+__all__ = ["EvalError", "Job", "finished", "jobs", "prepare", "run_eval", "run_job", "upgrade_layout"]
 
 
 def jobs(cfg: EvalConfig) -> list[Job]:
@@ -57,6 +57,15 @@ def _same_runs(have: dict | None, cfg: EvalConfig) -> bool:
     return old == new
 
 
+def upgrade_layout(out: Path, stored: dict) -> None:
+    """Move the runs of an evaluation made before seeds (eval.json without ``layout``) to
+    runs/SCENE@N/seedS/ (S: its one seed)."""
+    if stored.get("layout") == LAYOUT:
+        return
+    cfg = stored.get("config") or {}
+    migrate_single_seed(out, int(cfg.get("seed", 0)), cfg.get("methods") or EvalConfig().methods)
+
+
 def prepare(cfg: EvalConfig, out: Path, force: bool) -> None:
     """Check DIR: a new one, or one holding this same evaluation (resume; other seeds may be
     added); never silently mixed. Runs of an evaluation made before seeds (runs/SCENE@N/METHOD/)
@@ -72,9 +81,8 @@ def prepare(cfg: EvalConfig, out: Path, force: bool) -> None:
                                   "use another directory or --force to start it again")
             shutil.rmtree(out / "runs", ignore_errors=True)
             shutil.rmtree(out / "compare", ignore_errors=True)
-        elif stored.get("layout") != LAYOUT:
-            old_seed = int(stored["config"].get("seed", 0))
-            migrate_single_seed(out, old_seed, cfg.methods)
+        else:
+            upgrade_layout(out, stored)
     elif any(out.iterdir()) and not force:
         raise ConfigError(f"--out: {out} is not empty and holds no evaluation (use --force)")
     from ..io.output import machine_info, write_json_atomic
@@ -94,7 +102,12 @@ def run_eval(cfg: EvalConfig, out, force: bool = False, progress: bool = True, c
         from .report import aggregate
         if not (out / "eval.json").exists():
             raise ConfigError(f"--out: {out} holds no evaluation")
-        stored = EvalConfig.model_validate(json.loads((out / "eval.json").read_text())["config"])
+        meta = json.loads((out / "eval.json").read_text())
+        stored = EvalConfig.model_validate(meta["config"])
+        if meta.get("layout") != LAYOUT:
+            from ..io.output import write_json_atomic
+            upgrade_layout(out, meta)
+            write_json_atomic(out / "eval.json", {**meta, "layout": LAYOUT})
         return aggregate(stored, out, command=command)
     ex = get_executor(executor, workers=workers, scheduler=scheduler)   # checks dask before anything is written
     prepare(cfg, out, force)
