@@ -48,19 +48,30 @@ def measure(scene: str, n_star: int, method: str, frames: int, temporal: str | N
         "tau_window_mean": float(np.mean([s.tau for s in st if np.isfinite(s.tau)] or [np.nan])),
         "active_fraction_mean": float(np.mean([s.active_fraction for s in st])),
         "substeps_mean": float(np.mean([s.substeps for s in st])),
+        # everything but the adaptivity (solver, emitters, vip-tsp's activation and grids) per substep
+        "solver_ms_per_substep_median": float(np.median([(s.wall_ms - s.adapt_ms) / max(s.substeps, 1) for s in st])),
         "density_error_mean": float(np.mean([s.density_error for s in st])),
         "samples": [[s.wall_ms, a, s.particles] for a, s in zip(solved, st)],
     }
 
 
 def table(rows: list[dict]) -> str:
-    out = ["| method | particles | wall ms/frame (median) | adapt ms | substeps | active | model ms | "
-           "fps / δ / τ (wall) | fps / δ / τ (model) | τ window mean (run clock) |", "|---|---|---|---|---|---|---|---|---|---|"]
+    out = ["| method | particles | wall ms/frame (median) | adapt ms | substeps | solver ms/substep | active | model ms | "
+           "fps / δ / τ (wall) | fps / δ / τ (model) | τ window mean (run clock) |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     f = lambda d: f"{d['fps_mean']:.2f} / {d['fps_std']:.2f} / {d['tau']:.2f}" if d["fps_mean"] is not None else "–"
     for r in rows:
         out.append(f"| {r['method']} | {r['particles_mean']:,.0f} ± {r['particles_std']:,.0f} | {r['wall_ms_median']:.0f} | "
-                   f"{r['adapt_ms_median']:.0f} | {r['substeps_mean']:.1f} | {r['active_fraction_mean']:.3f} | "
+                   f"{r['adapt_ms_median']:.0f} | {r['substeps_mean']:.1f} | {r.get('solver_ms_per_substep_median', float('nan')):.1f} | "
+                   f"{r['active_fraction_mean']:.3f} | "
                    f"{r['model_ms_mean']:.1f} | {f(r['wall'])} | {f(r['model'])} | {r['tau_window_mean']:.2f} ({r['clock']}) |")
+    by = {r["method"]: r for r in rows}
+    if "vip" in by and "vip-tsp" in by and "solver_ms_per_substep_median" in by["vip"]:
+        # issue 13 item 5: an unsolved particle really skips the solver
+        v, t = by["vip"], by["vip-tsp"]
+        ratio = (t["solver_ms_per_substep_median"] / t["particles_mean"]) / (v["solver_ms_per_substep_median"] / v["particles_mean"])
+        a = t["active_fraction_mean"]
+        out.append(f"\nvip-tsp solver ms per substep and particle / vip's: {ratio:.2f} "
+                   f"(active fraction {a:.2f}; 0.15 + 0.85 x active = {0.15 + 0.85 * a:.2f})")
     return "\n".join(out)
 
 

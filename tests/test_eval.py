@@ -20,7 +20,8 @@ def test_config_errors_are_one_line(tmp_path, capsys):
                         (["--methods", "lores,vip"], "hires"), (["--frames", "10", "--checkpoint", "8"], "checkpoint"),
                         (["--scenes", "no-such-scene"], "scene"), (["--seeds", "0"], "seeds"),
                         (["--seeds", "2,2"], "seeds"), (["--seed", "3", "--seeds", "4,5"], "seed"),
-                        (["--workers", "2"], "workers"), (["--executor", "dask", "--workers", "0"], "workers")]:
+                        (["--workers", "2"], "workers"), (["--executor", "dask", "--workers", "0"], "workers"),
+                        (["--preset", "quick", "--frames", "8", "--checkpoint", "2"], "figure_every")]:
         assert main(["eval", "--out", str(tmp_path / "e"), "--quiet", *argv]) == 2
         err = capsys.readouterr().err.strip()
         assert err.startswith("vipfluid: error:") and field in err and "\n" not in err

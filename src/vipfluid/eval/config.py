@@ -66,6 +66,8 @@ class EvalConfig(StrictModel):
         ck = self.checkpoint_frame
         if ck + self.compare_after > self.frames:
             raise ValueError(f"checkpoint + compare_after ({ck} + {self.compare_after}) must not exceed frames ({self.frames})")
+        if self.figure_every > self.frames:
+            raise ValueError(f"figure_every ({self.figure_every}) must not exceed frames ({self.frames})")
         if "hires" not in self.methods:
             raise ValueError("methods: hires is the reference and must be included")
         return self

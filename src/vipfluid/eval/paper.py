@@ -184,7 +184,7 @@ def comparison_markdown(t1: list[dict], t2: list[dict], resolution: str | None =
     q_methods = METHODS[:4]
     res = f"; ours rendered at {resolution} px" if resolution else ""
     for (scene, n) in sorted({(r["scene"], r["n_star"]) for r in t1 + t2}, key=lambda k: (k[1], k[0])):
-        lines += [f"## {scene_name(scene)}, n* = {n // 1000}k", ""]
+        lines += [f"## {scene_name(scene)}, n* = {_nstar(n)}", ""]
         rows1 = {r["method"]: r for r in t1 if r["scene"] == scene and r["n_star"] == n}
         if rows1 and scene in TABLE1:
             lines += [f"Table 1 (paper: n* = {TABLE1_N_STAR // 1000}k){res}", "",
@@ -197,7 +197,7 @@ def comparison_markdown(t1: list[dict], t2: list[dict], resolution: str | None =
         rows2 = {r["method"]: r for r in t2 if r["scene"] == scene and r["n_star"] == n}
         if rows2 and (scene, n) in TABLE2:
             ref = TABLE2[(scene, n)]
-            lines += [f"Table 2 (paper: n* = {n // 1000}k){res}", "",
+            lines += [f"Table 2 (paper: n* = {_nstar(n)}){res}", "",
                       "| row | ours | paper | ordering |", "|---|---|---|---|"]
             for key, (pkey, label) in TABLE2_ROWS.items():
                 ours = {m: _triple(r, key) for m, r in rows2.items()}
@@ -205,5 +205,10 @@ def comparison_markdown(t1: list[dict], t2: list[dict], resolution: str | None =
                 lines.append(_line(label, key, ours, paper, METHODS))
             lines.append("")
         elif rows2:
-            lines += [f"(the paper's Table 2 has no n* = {n // 1000}k)", ""]
+            lines += [f"(the paper's Table 2 has no n* = {_nstar(n)})", ""]
     return "\n".join(lines)
+
+
+def _nstar(n: int) -> str:
+    """n* as the paper writes it (16k), exact below a thousand or off the thousands (500, 2500)."""
+    return f"{n // 1000}k" if n >= 1000 and n % 1000 == 0 else f"{n:,}"
