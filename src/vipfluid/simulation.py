@@ -197,18 +197,15 @@ class Simulation:
                                 validate(AdaptivityConfig, {"seed": self.seed, **self._adapt_overrides}, "adaptivity"),
                                 self.capacity, domain=(lo, hi), boundary=self.boundary)
         self.solver.blend_time = self.adapt.cfg.blend_time
-        # solver state that belongs to the particles: |ω| (vorticity confinement's lagged N)
-        # and the blending offset move with them through split, merge and compaction
-        self.adapt.follow(self.solver.wabs)
-        self.adapt.follow(self.solver.rho_off)
-        self.adapt.follow(self.solver.xsph_boost)
+        # the solver's per-particle state (|ω|, the blending offset and XSPH boost) and the
+        # adaptivity's history are in the particles' registry already, with their rules
+        # (docs/decisions/field-registry.md): every sort, split, merge and compaction moves them
         if self.method.policy == "vip" and self.adapt.cfg.saliency_every > 1:
             # between two evaluations each particle keeps its saliency (children inherit it,
             # a merge averages it, an emitted particle starts at 0 until the next evaluation)
-            self.solver.follow_sort(self.saliency.s, zero_on_emit=True)
-            self.adapt.follow(self.saliency.s)
+            from .solver.particles import COPY, MASS
+            self.particles.fields.add("s", self.saliency.s, "saliency", split=COPY, merge=MASS, emit=0)
         self._last_eval = None        # frame of the last saliency evaluation
-        self.solver.reorder_hooks.append(self.adapt.reorder)
         self._target = ti.field(ti.i32, self.capacity)
         if self.method.temporal:
             from .temporal.controller import TemporalController
@@ -462,7 +459,9 @@ class Simulation:
 
     # ------------------------------------------------------------------ access
     def state(self) -> dict[str, np.ndarray]:
-        """Copies of the live particles: x (n,3) m, v (n,3) m/s, m (n) kg, r (n) m, h, level, pid."""
+        """Copies of the live particles: x (n,3) m, v (n,3) m/s, m (n) kg, r (n) m, h, level, pid,
+        then every other per-particle field registered with ``snapshot=True``
+        (``particles.fields``, docs/decisions/field-registry.md)."""
         return self.particles.numpy()
 
     def outside_domain(self) -> int:

@@ -5,8 +5,9 @@ Usage, once per frame before the solver::
     ad = Adaptivity(particles, table, AdaptivityConfig(seed=1), capacity=8 * n_star)
     stats = ad.update(target_levels, particles.n)   # target: i32 field or array, shape (n,)
 
-The solver's spatial reorder must carry ``ad.history_fields`` (call ``ad.reorder(order, n)``
-beside its gather); otherwise the history is remapped by pid on the host each frame.
+The history is registered in ``particles.fields`` (docs/decisions/field-registry.md), so the
+solver's sort moves it; code that permutes the particle arrays itself calls
+``ad.reorder(order, n)``, or the history is remapped by pid on the host.
 """
 from .config import AdaptivityConfig
 from .split_merge import SINCE_MAX, Adaptivity

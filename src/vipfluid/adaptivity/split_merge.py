@@ -20,8 +20,11 @@ table, so masses stay exact multiples of m* and a split or merge conserves mass 
 
 State owned here (capacity-sized, index-aligned with the particle arrays): ``since_split``
 (frames since the particle, or the particle it was split from, was split; saturates) and
-``hist_pid`` (the pid that history belongs to). If the solver permutes the particle arrays
-without carrying them (``reorder``), the pid check notices and remaps on the host.
+``hist_pid`` (the pid that history belongs to), the churn state, ``carry`` and ``ref``. They are
+registered in the particles' one field registry (``particles.fields``, with what split and
+merge do to each), which the solver's sort, this module's split, merge and compaction and
+every other event walk (docs/decisions/field-registry.md). If something permutes the particle
+arrays without moving the registered fields, the pid check notices and remaps on the host.
 """
 
 import logging
@@ -32,7 +35,7 @@ import taichi as ti
 
 from ..solver.grid import NeighborGrid, cell_size_for
 from ..solver.kernels import CUBIC, density_pair_ih, density_terms_ti
-from ..solver.particles import LevelTable, Particles
+from ..solver.particles import COMPUTED, COPY, IGNORE, KEEP, MASS, MAX, MIN, LevelTable, Particles
 from .config import AdaptivityConfig
 from ..solver.scan import BlockScan
 
@@ -40,6 +43,10 @@ log = logging.getLogger("vipfluid")
 
 SINCE_MAX = 1 << 30          # "never split": saturation of the frames-since-split counter
 INV_SQRT3 = 0.5773502691896258
+
+# the history a pid carries: the value of a pid without history (new, or after reset_history),
+# used by the host remap and reset_history (hist_pid itself: -1)
+HISTORY_FRESH = {"since_split": SINCE_MAX, "since_change": SINCE_MAX, "persist": 0, "last_dir": 0}
 
 # merge state per particle
 OPEN, MATCHED, REJECTED, NOT_CAND = 1, 2, 3, 0
@@ -103,7 +110,7 @@ class Adaptivity:
         self.lv_m = ti.field(ti.f32, self.n_levels); self.lv_m.from_numpy(table.mass(lv).astype(np.float32))
         self.lv_r = ti.field(ti.f32, self.n_levels); self.lv_r.from_numpy(table.radius(lv).astype(np.float32))
         self.lv_h = ti.field(ti.f32, self.n_levels); self.lv_h.from_numpy(table.support(lv).astype(np.float32))
-        # history (owned here; must follow the solver's spatial reorder, see ``reorder``)
+        # history (owned here; registered below, so every permutation moves it)
         self.since_split = ti.field(ti.i32, c)
         self.hist_pid = ti.field(ti.i32, c)
         self.hist_pid.fill(-1)
@@ -132,53 +139,60 @@ class Adaptivity:
         self._ctr = ti.field(ti.i32, N_CTR)
         self._lvl_count = ti.field(ti.i32, max(self.n_levels, 1))
         self._tgt_stage = None                   # staging field for numpy targets
-        # compaction / reorder scratch
-        self._sx = ti.Vector.field(3, ti.f32, c); self._sv = ti.Vector.field(3, ti.f32, c)
-        self._sm = ti.field(ti.f32, c); self._sr = ti.field(ti.f32, c); self._sh = ti.field(ti.f32, c)
-        self._sl = ti.field(ti.i32, c); self._sp = ti.field(ti.i32, c)
-        self._ss = ti.field(ti.i32, c); self._shp = ti.field(ti.i32, c); self._sc = ti.field(ti.f32, c)
-        self._sch = ti.field(ti.i32, c); self._spe = ti.field(ti.i32, c); self._sre = ti.field(ti.f32, c)
-        self._sld = ti.field(ti.i32, c)
         self._domain = domain
         self.boundary = boundary  # solver.boundary.Boundary: the solids' density in the split fit
         self._has_boundary = boundary is not None
         self.grid = None  # NeighborGrid, made at the first merge
-        # per-particle f32 fields owned elsewhere (e.g. the solver's |ω|) that follow the
-        # particles through split (children inherit), merge (mass-weighted mean) and compaction
-        self.followers: list = []
-        self._follow_s: list = []
+        # the per-particle state above, in the particles' one registry: what split and merge do
+        # to each (the compaction, the solver's sort and ``reorder`` move all of them); an
+        # emitted particle's slot is left as it is (the pid check gives its pid fresh history;
+        # carry and ref are written for the current particles before each update)
+        reg = particles.fields
+        for name, split, merge in (("since_split", 0, MIN), ("hist_pid", COMPUTED, KEEP), ("carry", COPY, MAX),
+                                   ("since_change", 0, 0), ("persist", 0, 0), ("last_dir", -1, 1),
+                                   ("ref", COPY, MASS)):
+            reg.add(name, getattr(self, name), "adaptivity", split=split, merge=merge, emit=IGNORE)
+        reg.on_permute.append(self._permuted)
 
-    def follow(self, field) -> None:
-        """Carry ``field`` (f32, capacity-sized) through split, merge and compaction. Call before
-        the first update: the kernels are compiled with the list as it is then."""
-        if self.frame > 0:
+    def follow(self, field, name: str | None = None) -> None:
+        """Carry ``field`` (capacity-sized) through split (children inherit), merge (mass-weighted
+        mean) and compaction, and every sort: it is registered in ``particles.fields`` (or, if
+        it is already, given those two rules). Call before the first update: the kernels are
+        compiled with the list as it is then."""
+        reg = self.p.fields
+        if self.frame > 0 or reg.frozen:
             raise RuntimeError("Adaptivity.follow: register fields before the first update")
-        self.followers.append(field)
-        self._follow_s.append(ti.field(ti.f32, self.p.capacity))
+        if reg.entry(field) is None:
+            reg.add(name or f"followed{len(reg)}", field, "user", split=COPY, merge=MASS)
+        else:
+            reg.set_rules(field, split=COPY, merge=MASS)
 
     # ================================================================== public
     @property
     def history_fields(self) -> dict:
-        """Fields index-aligned with the particles that a spatial reorder must permute."""
-        return {"since_split": self.since_split, "hist_pid": self.hist_pid, "carry": self.carry,
-                "since_change": self.since_change, "persist": self.persist, "ref": self.ref,
-                "last_dir": self.last_dir}
+        """This stage's per-particle fields (registered in ``particles.fields``, owner "adaptivity")."""
+        return {e.name: e.field for e in self.p.fields if e.owner == "adaptivity"}
 
     def reorder(self, order, n: int) -> None:
-        """Permute the history like the particles: new slot i takes old slot ``order[i]``.
+        """Permute this stage's per-particle fields like the particles: new slot i takes old
+        slot ``order[i]`` (``order`` an i32 field).
 
-        ``order`` is an i32 field (e.g. ``NeighborGrid.order`` after ``sort``); call it where
-        the solver gathers x, v, m, ... so the pid check in :meth:`update` never needs a remap.
+        The solver's sort moves every registered field, these included: call this only where
+        other code permuted the particle arrays itself, or the pid check in :meth:`update`
+        remaps the history by pid on the host.
         """
+        self.p.fields.freeze("adaptivity reorder")
         self._k_reorder(order, n)
+        self._permuted(n)
+
+    def _permuted(self, n: int) -> None:
+        # the history of the first n slots is valid (it moved with the particles)
         self._n_known = max(self._n_known, int(n))
 
     def reset_history(self) -> None:
         """Forget all split history (e.g. after ``Particles.set`` replaced the particles)."""
-        self.since_split.fill(SINCE_MAX)
-        self.since_change.fill(SINCE_MAX)
-        self.persist.fill(0)
-        self.last_dir.fill(0)
+        for name, fresh in HISTORY_FRESH.items():
+            getattr(self, name).fill(fresh)
         self.hist_pid.fill(-1)
         self._n_known = 0
 
@@ -201,8 +215,11 @@ class Adaptivity:
         t0 = time.perf_counter()
         p = self.p
         n = int(p.n if n is None else n)
+        if n != p.n:
+            raise ValueError(f"n ({n}) is not the live count ({p.n}): the particles own it")
         if n > self.capacity:
             raise ValueError(f"n ({n}) exceeds the adaptivity capacity ({self.capacity})")
+        p.fields.freeze("adaptivity")
         self._ctr.fill(0)
         self._begin(n)
         self._load_target(target_level, n)
@@ -219,7 +236,7 @@ class Adaptivity:
             n = self._split(n, nb, int(neighbors is not None))
         if do_merge and self.n_levels > 1:
             n = self._merge(n)
-        p.n = n
+        assert p.n == n
         self._n_known = n
         self._k_level_count(n)
         ctr = self._ctr.to_numpy()
@@ -275,8 +292,7 @@ class Adaptivity:
         hit = known_pid[pos] == want if len(known_pid) else np.zeros(n, bool)
         # every history field by pid; new pids get "never changed" and zeros. ``ref`` and ``carry``
         # are not history: they are written for the current order just before the update
-        fresh = {"since_split": SINCE_MAX, "since_change": SINCE_MAX, "persist": 0, "last_dir": 0}
-        for name, fill in fresh.items():
+        for name, fill in HISTORY_FRESH.items():
             f = getattr(self, name)
             a = f.to_numpy()
             known = a[:k][ok][srt]
@@ -324,7 +340,7 @@ class Adaptivity:
                         self.capacity, self.frame, refused)
             self._warned_capacity = True
         # the accepted splits are a prefix in index order, so their children fill n..n+added-1
-        p.next_pid += added
+        p.grow(added)
         return n + added
 
     def _merge(self, n: int) -> int:
@@ -367,6 +383,7 @@ class Adaptivity:
         kept = self.scan.run(n)
         self._k_compact_scatter(n)
         self._k_compact_copy(kept)
+        self.p.truncate(kept)
         return kept
 
     # ================================================================== kernels: history
@@ -390,17 +407,11 @@ class Adaptivity:
     def _k_reorder(self, order: ti.template(), n: ti.i32):
         for i in range(n):
             o = order[i]
-            self._ss[i] = self.since_split[o]
-            self._shp[i] = self.hist_pid[o]
-            self._sc[i] = self.carry[o]
-            self._sch[i] = self.since_change[o]; self._spe[i] = self.persist[o]; self._sre[i] = self.ref[o]
-            self._sld[i] = self.last_dir[o]
+            for f, sc in ti.static(self.p.fields.owned_pairs("adaptivity")):
+                sc[i] = f[o]
         for i in range(n):
-            self.since_split[i] = self._ss[i]
-            self.hist_pid[i] = self._shp[i]
-            self.carry[i] = self._sc[i]
-            self.since_change[i] = self._sch[i]; self.persist[i] = self._spe[i]; self.ref[i] = self._sre[i]
-            self.last_dir[i] = self._sld[i]
+            for f, sc in ti.static(self.p.fields.owned_pairs("adaptivity")):
+                f[i] = sc[i]
 
     @ti.kernel
     def _k_load_target(self, lmax: ti.i32, target_in: ti.template(), n: ti.i32):
@@ -552,8 +563,6 @@ class Adaptivity:
         x0 = self.p.x[i]
         v0 = self.p.v[i]
         pid = self.p.pid[i]
-        c0 = self.carry[i]
-        ref0 = self.ref[i]
         d0, d1, d2 = self._diagonals(i, frame, seed)
         Lc = L - k
         if self.fitq[i] >= 0:
@@ -583,6 +592,7 @@ class Adaptivity:
             if c > 0:
                 slot = slot0 + c - 1
                 cpid = pid_base + c - 1
+            # the fields the registry names "computed" for a split
             self.p.x[slot] = x0 + off
             self.p.v[slot] = v0                   # same velocity: momentum exact
             self.p.m[slot] = mc                   # 2^(L-k) m*: masses sum to 2^L m* exactly
@@ -591,14 +601,12 @@ class Adaptivity:
             self.p.level[slot] = Lc
             self.p.pid[slot] = cpid
             self.hist_pid[slot] = cpid
-            self.since_split[slot] = 0
-            self.since_change[slot] = 0
-            self.persist[slot] = 0
-            self.last_dir[slot] = -1
-            self.carry[slot] = c0
-            for f in ti.static(self.followers):
+            # every other registered field by its split rule (child 0 is the parent's slot:
+            # a copy reads the parent's value, which no rule here has changed)
+            for f in ti.static(self.p.fields.split_copy):
                 f[slot] = f[i]
-            self.ref[slot] = ref0
+            for f, val in ti.static(self.p.fields.split_set):
+                f[slot] = val
             # children keep the parent's target: below their level only if k was capped, and
             # never coarser, so no child is a merge candidate in the frame it was made
             if c > 0:
@@ -752,14 +760,15 @@ class Adaptivity:
                 self.p.r[i] = self.lv_r[L1]
                 self.p.h[i] = self.lv_h[L1]
                 self.p.level[i] = L1
-                self.since_split[i] = ti.min(self.since_split[i], self.since_split[j])
-                self.carry[i] = ti.max(self.carry[i], self.carry[j])
-                for f in ti.static(self.followers):
+                # every other registered field by its merge rule (pid: the owner's)
+                for f in ti.static(self.p.fields.merge_with(MASS)):
                     f[i] = wi * f[i] + (1.0 - wi) * f[j]
-                self.ref[i] = wi * self.ref[i] + (1.0 - wi) * self.ref[j]
-                self.since_change[i] = 0
-                self.persist[i] = 0
-                self.last_dir[i] = 1
+                for f in ti.static(self.p.fields.merge_with(MAX)):
+                    f[i] = ti.max(f[i], f[j])
+                for f in ti.static(self.p.fields.merge_with(MIN)):
+                    f[i] = ti.min(f[i], f[j])
+                for f, val in ti.static(self.p.fields.merge_set):
+                    f[i] = val
                 self.alive[j] = 0
 
     # ================================================================== kernels: compaction
@@ -770,29 +779,18 @@ class Adaptivity:
 
     @ti.kernel
     def _k_compact_scatter(self, n: ti.i32):
+        # every registered per-particle field, into its one scratch copy (particles.fields)
         for i in range(n):
             if self.alive[i] != 0:
                 d = self.scan.offset[i]
-                self._sx[d] = self.p.x[i]; self._sv[d] = self.p.v[i]
-                self._sm[d] = self.p.m[i]; self._sr[d] = self.p.r[i]; self._sh[d] = self.p.h[i]
-                self._sl[d] = self.p.level[i]; self._sp[d] = self.p.pid[i]
-                self._ss[d] = self.since_split[i]; self._shp[d] = self.hist_pid[i]; self._sc[d] = self.carry[i]
-                for q in ti.static(range(len(self.followers))):
-                    self._follow_s[q][d] = self.followers[q][i]
-                self._sch[d] = self.since_change[i]; self._spe[d] = self.persist[i]; self._sre[d] = self.ref[i]
-                self._sld[d] = self.last_dir[i]
+                for f, sc in ti.static(self.p.fields.pairs):
+                    sc[d] = f[i]
 
     @ti.kernel
     def _k_compact_copy(self, m: ti.i32):
         for i in range(m):
-            self.p.x[i] = self._sx[i]; self.p.v[i] = self._sv[i]
-            self.p.m[i] = self._sm[i]; self.p.r[i] = self._sr[i]; self.p.h[i] = self._sh[i]
-            self.p.level[i] = self._sl[i]; self.p.pid[i] = self._sp[i]
-            self.since_split[i] = self._ss[i]; self.hist_pid[i] = self._shp[i]; self.carry[i] = self._sc[i]
-            for q in ti.static(range(len(self.followers))):
-                self.followers[q][i] = self._follow_s[q][i]
-            self.since_change[i] = self._sch[i]; self.persist[i] = self._spe[i]; self.ref[i] = self._sre[i]
-            self.last_dir[i] = self._sld[i]
+            for f, sc in ti.static(self.p.fields.pairs):
+                f[i] = sc[i]
 
     # ================================================================== kernels: stats
     @ti.kernel

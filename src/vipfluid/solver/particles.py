@@ -1,8 +1,15 @@
-"""Particle storage: struct-of-arrays Taichi fields of fixed capacity with a live count.
+"""Particle storage: struct-of-arrays Taichi fields of fixed capacity with a live count, and the
+one registry of every per-particle field (``Particles.fields``).
 
 Multi-level particles (§3.3, Eq. 10): level l has radius r_l = 2^(l/3) r*, mass m_l = 2^l m*
 and support radius h_l = support_factor * r_l. Level 0 is the finest. Every particle carries
 its own m, r, h so that pair terms can use the symmetric h_ij = (h_i + h_j)/2.
+
+Every field that holds one value per particle slot, whoever owns it (the store's x, v, ..., the
+solver's x* and blending state, the adaptivity's history, a held saliency), is registered in
+``Particles.fields`` with what each event does to it; the spatial sort, the split/merge
+compaction, split, merge, emission and the snapshot walk that one list
+(docs/decisions/field-registry.md).
 """
 
 from dataclasses import dataclass
@@ -50,12 +57,204 @@ class LevelTable:
                 "dx": self.spacing(lv).tolist()}
 
 
+# ---------------------------------------------------------------------------------- field registry
+# What an event does to a registered per-particle field. A number instead of a name: the event
+# sets the field to it (split: on every child; merge: on the merged particle; emit: on every new
+# particle). Every registered field is moved by every permutation (the solver's sort, the
+# compaction after a merge, Adaptivity.reorder); there is no rule for that.
+COMPUTED = "computed"   # written by the event's own code (a split child's x, v, m, ...): named, not generated
+COPY = "copy"           # split: every child takes its parent's value
+MASS = "mass"           # merge: the mass-weighted mean of the pair, w_i f_i + (1 - w_i) f_j (float fields)
+MAX = "max"             # merge: the larger of the two values
+MIN = "min"             # merge: the smaller of the two values
+KEEP = "keep"           # merge: the merged particle keeps the value of the pair's owner slot
+IGNORE = "ignore"       # the event leaves the slot as it is (rewritten before it is next read)
+
+_SPLIT_RULES = (COMPUTED, COPY, IGNORE)
+_MERGE_RULES = (COMPUTED, MASS, MAX, MIN, KEEP, IGNORE)
+_EMIT_RULES = (COMPUTED, IGNORE)
+
+
+def _is_value(rule) -> bool:
+    return isinstance(rule, (int, float, np.integer, np.floating)) and not isinstance(rule, bool)
+
+
+def _scratch_like(field, capacity: int):
+    if isinstance(field, ti.MatrixField):
+        if field.m > 1:
+            return ti.Matrix.field(field.n, field.m, field.dtype, capacity)
+        return ti.Vector.field(field.n, field.dtype, capacity)
+    return ti.field(field.dtype, capacity)
+
+
+@dataclass(eq=False)
+class ParticleField:
+    """One registered per-particle field and its rules (see the constants above)."""
+
+    name: str
+    field: object           # the Taichi field, shape (capacity,); owned by ``owner``
+    owner: str              # "particles", "solver", "adaptivity", "saliency", ... (who allocates and documents it)
+    split: object           # COMPUTED | COPY | IGNORE | a value
+    merge: object           # COMPUTED | MASS | MAX | MIN | KEEP | IGNORE | a value
+    emit: object            # COMPUTED | IGNORE | a value
+    snapshot: bool          # in ``Particles.numpy()`` (``Simulation.state()``)
+    scratch: object         # the one permutation scratch copy of this field (sort, compaction, reorder)
+
+    def describe(self) -> dict:
+        return {"name": self.name, "owner": self.owner, "split": self.split, "merge": self.merge,
+                "emit": self.emit, "snapshot": self.snapshot}
+
+
+class FieldRegistry:
+    """Every per-particle field of one particle store, with what sort, split, merge, compaction,
+    emission and the snapshot do to it (docs/decisions/field-registry.md).
+
+    Kernels walk the lists below with ``ti.static``, so the list is fixed once the first of them
+    is compiled (:meth:`freeze`); register fields before the first step. Scratch (values that are
+    recomputed after every sort: ρ, λ, Δx, a frame's target level) is not registered.
+    """
+
+    def __init__(self, capacity: int):
+        self.capacity = int(capacity)
+        self._entries: list[ParticleField] = []
+        self._frozen_by: str | None = None
+        # host bookkeeping run after each permutation of every field, with the count permuted
+        self.on_permute: list = []
+
+    # ------------------------------------------------------------------ registration
+    def add(self, name: str, field, owner: str = "user", *, split=COPY, merge=None, emit=IGNORE,
+            snapshot: bool = False) -> ParticleField:
+        """Register ``field`` (capacity-long). Defaults: children copy it, a merge takes the
+        mass-weighted mean (float fields) or the owner slot's value (integer fields), an emitted
+        particle's slot is left as it is, not in the snapshot."""
+        if self._frozen_by is not None:
+            raise RuntimeError(f"per-particle field {name!r}: the fields are fixed, the {self._frozen_by} kernels are "
+                               "compiled with the list; register fields before the first step")
+        if field.shape != (self.capacity,):
+            raise ValueError(f"per-particle field {name!r}: expected shape ({self.capacity},), got {field.shape}")
+        if any(e.name == name for e in self._entries):
+            raise ValueError(f"per-particle field {name!r} is already registered")
+        if self.entry(field) is not None:
+            raise ValueError(f"per-particle field {name!r} is already registered as {self.entry(field).name!r}")
+        floating = field.dtype in (ti.f32, ti.f64)
+        if merge is None:
+            merge = MASS if floating else KEEP
+        self._check(name, "split", split, _SPLIT_RULES)
+        self._check(name, "merge", merge, _MERGE_RULES)
+        self._check(name, "emit", emit, _EMIT_RULES)
+        if merge == MASS and not floating:
+            raise ValueError(f"per-particle field {name!r}: merge='mass' needs a float field, got {field.dtype}")
+        e = ParticleField(name, field, owner, split, merge, emit, bool(snapshot), _scratch_like(field, self.capacity))
+        self._entries.append(e)
+        return e
+
+    def new(self, name: str, dtype=ti.f32, n: int | None = None, owner: str = "user", **rules):
+        """Allocate a per-particle field (a scalar, or an ``n``-vector), register it with
+        ``rules`` (as :meth:`add`) and return it."""
+        f = ti.field(dtype, self.capacity) if n is None else ti.Vector.field(int(n), dtype, self.capacity)
+        self.add(name, f, owner, **rules)
+        return f
+
+    def set_rules(self, field, **rules) -> ParticleField:
+        """Change the split / merge / emit / snapshot rules of a registered field (before the first step)."""
+        e = self.entry(field)
+        if e is None:
+            raise KeyError("set_rules: the field is not registered")
+        if self._frozen_by is not None:
+            raise RuntimeError(f"per-particle field {e.name!r}: the fields are fixed, the {self._frozen_by} kernels "
+                               "are compiled with the list; change the rules before the first step")
+        for k, v in rules.items():
+            if k not in ("split", "merge", "emit", "snapshot"):
+                raise TypeError(f"set_rules: unknown rule {k!r}")
+            allowed = {"split": _SPLIT_RULES, "merge": _MERGE_RULES, "emit": _EMIT_RULES}.get(k)
+            if allowed is not None:
+                self._check(e.name, k, v, allowed)
+            if k == "merge" and v == MASS and e.field.dtype not in (ti.f32, ti.f64):
+                raise ValueError(f"per-particle field {e.name!r}: merge='mass' needs a float field")
+            setattr(e, k, bool(v) if k == "snapshot" else v)
+        return e
+
+    @staticmethod
+    def _check(name, event, rule, allowed) -> None:
+        if not (_is_value(rule) or (isinstance(rule, str) and rule in allowed)):
+            raise ValueError(f"per-particle field {name!r}: {event} rule {rule!r} is not one of {allowed} or a number")
+
+    def freeze(self, by: str) -> None:
+        """Called by every kernel that walks the lists, before its first compile."""
+        if self._frozen_by is None:
+            self._frozen_by = by
+
+    @property
+    def frozen(self) -> bool:
+        return self._frozen_by is not None
+
+    def permuted(self, n: int) -> None:
+        """Tell the owners' host bookkeeping that every field was permuted over the first ``n`` slots."""
+        for cb in self.on_permute:
+            cb(n)
+
+    # ------------------------------------------------------------------ lookup
+    def __iter__(self):
+        return iter(self._entries)
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+    def __getitem__(self, name: str) -> ParticleField:
+        for e in self._entries:
+            if e.name == name:
+                return e
+        raise KeyError(name)
+
+    def entry(self, field) -> ParticleField | None:
+        for e in self._entries:
+            if e.field is field:
+                return e
+        return None
+
+    def describe(self) -> list[dict]:
+        return [e.describe() for e in self._entries]
+
+    # ------------------------------------------------------------------ lists the kernels walk (ti.static)
+    @property
+    def pairs(self) -> list:
+        """(field, scratch) of every field: what a permutation or compaction moves."""
+        return [(e.field, e.scratch) for e in self._entries]
+
+    def owned_pairs(self, owner: str) -> list:
+        return [(e.field, e.scratch) for e in self._entries if e.owner == owner]
+
+    @property
+    def split_copy(self) -> list:
+        return [e.field for e in self._entries if e.split == COPY]
+
+    @property
+    def split_set(self) -> list:
+        return [(e.field, e.split) for e in self._entries if _is_value(e.split)]
+
+    def merge_with(self, rule: str) -> list:
+        return [e.field for e in self._entries if e.merge == rule]
+
+    @property
+    def merge_set(self) -> list:
+        return [(e.field, e.merge) for e in self._entries if _is_value(e.merge)]
+
+    @property
+    def emit_set(self) -> list:
+        return [(e.field, e.emit) for e in self._entries if _is_value(e.emit)]
+
+
 @ti.data_oriented
 class Particles:
-    """Fixed-capacity SoA particle arrays; ``n`` (host int) is the live count.
+    """Fixed-capacity SoA particle arrays; ``n`` (host int, read-only) is the live count.
 
     Fields: x, v (m, m/s), m (kg), r, h (m), level, pid (persistent id). Solver scratch lives in
-    the solver, not here (docs/conventions.md 3).
+    the solver, not here (docs/conventions.md 3). ``fields`` lists these and every other
+    per-particle field (:class:`FieldRegistry`).
+
+    The live count and the next pid have one owner, this class: :meth:`set` replaces the
+    particles, :meth:`grow` appends (emission, split children), :meth:`truncate` drops the tail
+    (sinks, merge compaction).
     """
 
     def __init__(self, capacity: int):
@@ -68,12 +267,39 @@ class Particles:
         self.h = ti.field(ti.f32, c)
         self.level = ti.field(ti.i32, c)
         self.pid = ti.field(ti.i32, c)
-        self.n = 0
+        self._n = 0
         self.next_pid = 0
+        self.fields = FieldRegistry(c)
+        # written by split, merge and emission themselves; a merged particle keeps its owner's pid
+        for name in ("x", "v", "m", "r", "h", "level", "pid"):
+            self.fields.add(name, getattr(self, name), "particles", split=COMPUTED,
+                            merge=KEEP if name == "pid" else COMPUTED, emit=COMPUTED, snapshot=True)
+
+    # ------------------------------------------------------------------ the live count
+    @property
+    def n(self) -> int:
+        """Live particles: slots 0..n-1."""
+        return self._n
+
+    def grow(self, count: int) -> None:
+        """``count`` particles were written at slots n..n+count-1 with pids next_pid..next_pid+count-1."""
+        count = int(count)
+        if count < 0 or self._n + count > self.capacity:
+            raise ValueError(f"grow: {self._n} + {count} particles exceed the capacity {self.capacity}")
+        self._n += count
+        self.next_pid += count
+
+    def truncate(self, n: int) -> None:
+        """The first ``n`` slots now hold every live particle (after a sink or a compaction)."""
+        n = int(n)
+        if not 0 <= n <= self._n:
+            raise ValueError(f"truncate: expected 0 <= n <= {self._n}, got {n}")
+        self._n = n
 
     # ------------------------------------------------------------------ host access
     def set(self, x: np.ndarray, v: np.ndarray, level: np.ndarray, table: LevelTable) -> None:
-        """Replace the contents with ``len(x)`` particles at the given levels."""
+        """Replace the contents with ``len(x)`` particles at the given levels (x, v, m, r, h,
+        level, pid; the other registered fields are their owners' to reset)."""
         n = len(x)
         if n > self.capacity:
             raise ValueError(f"{n} particles exceed the capacity {self.capacity}")
@@ -91,12 +317,11 @@ class Particles:
         self.h.from_numpy(full(table.support(level), np.float32))
         self.level.from_numpy(full(level, np.int32))
         self.pid.from_numpy(full(np.arange(n, dtype=np.int32), np.int32))
-        self.n = n
+        self._n = n
         self.next_pid = n
 
     def numpy(self) -> dict[str, np.ndarray]:
-        """Copies of the live particles: x (n,3), v (n,3), m, r, h, level, pid (n,)."""
-        n = self.n
-        return {"x": self.x.to_numpy()[:n], "v": self.v.to_numpy()[:n], "m": self.m.to_numpy()[:n],
-                "r": self.r.to_numpy()[:n], "h": self.h.to_numpy()[:n],
-                "level": self.level.to_numpy()[:n], "pid": self.pid.to_numpy()[:n]}
+        """Copies of the live particles, every field registered with ``snapshot``: x (n,3),
+        v (n,3), m, r, h, level, pid (n,), then any other in registration order."""
+        n = self._n
+        return {e.name: e.field.to_numpy()[:n] for e in self.fields if e.snapshot}

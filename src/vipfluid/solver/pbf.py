@@ -39,7 +39,7 @@ from .boundary import Boundary
 from .grid import NeighborGrid, cell_size_for
 from .kernels import (CUBIC, PAIR_EXP, cubic_np, density_pair_ih_q, density_terms_ti, inv_pair_support, pair_terms_ti,
                       spiky_grad_np)
-from .particles import LevelTable, Particles
+from .particles import COPY, IGNORE, KEEP, MASS, LevelTable, Particles
 
 RED_BLOCK = 1024
 MAX_SINKS = 32
@@ -93,7 +93,9 @@ class PBFSolver:
         self.table = table
         self.cfg = cfg
         self.stable_sort = stable_sort
-        self.reorder_hooks = []       # callables (order_field, n) run after each spatial sort
+        # callables (order_field, n) run after each spatial sort, for per-particle state kept
+        # outside ``particles.fields`` (a registered field is moved by the sort itself)
+        self.reorder_hooks = []
         self.profile = False          # per-phase timers (benchmarks/solver.py)
         self.timers: dict[str, float] = {}
         self._t = 0.0
@@ -123,16 +125,18 @@ class PBFSolver:
         # particle after each sort: a pair needs two products, not a pow (benchmarks/NOTES.md §8)
         self.hq = ti.field(ti.f32, c)
         self.ihq = ti.field(ti.f32, c)
-        # every per-particle field the spatial sort moves, each with its scratch copy: one list,
-        # so a field added here (or by follow_sort) cannot be left behind by the sort
-        self._sorted: list = []
-        self._emit_zero: list = []
-        self._sort_compiled = False
-        for f in (self.p.x, self.p.v, self.xp, self.p.m, self.p.r, self.p.h, self.p.level, self.p.pid, self.active):
-            self.follow_sort(f)
-        # solver state of a particle; an emitted slot may hold a removed particle's
-        for f in (self.rho_off, self.wabs, self.xsph_boost):
-            self.follow_sort(f, zero_on_emit=True)
+        # the solver's per-particle fields in the particles' one registry (particles.py), which
+        # the sort, the split/merge compaction and emission walk (docs/decisions/field-registry.md).
+        # x* is rewritten by every predict, but the sort runs between predict and solve;
+        # the activation toggle is set each frame before the solve, and events run with every
+        # particle solved (measure_density clears it): a child is solved, a merge keeps the owner's
+        reg = particles.fields
+        reg.add("xp", self.xp, "solver", split=IGNORE, merge=IGNORE, emit=IGNORE)
+        reg.add("active", self.active, "solver", split=1, merge=KEEP, emit=1)
+        # solver state of a particle: children inherit it, a merge takes the mass-weighted
+        # mean, and an emitted particle starts at 0 (its slot may hold a removed particle's)
+        for name in ("rho_off", "wabs", "xsph_boost"):
+            reg.add(name, getattr(self, name), "solver", split=COPY, merge=MASS, emit=0)
         nb = (c + RED_BLOCK - 1) // RED_BLOCK
         self._red_a = ti.field(ti.f32, nb); self._red_b = ti.field(ti.f32, nb)
         # sinks
@@ -181,11 +185,12 @@ class PBFSolver:
         decay = float(np.exp(-dt / self.blend_time)) if self.blend_time > 0 else 0.0
         self._k_predict(n, dt, g[0], g[1], g[2], self.n_sinks, decay)
         n_alive = self.grid.sort(self.xp, self.alive, n, stable=self.stable_sort)
-        for hook in self.reorder_hooks:   # per-particle state owned elsewhere moves with the sort
+        for hook in self.reorder_hooks:   # unregistered per-particle state owned elsewhere
             hook(self.grid.order, n)
         self._reorder(n)
         removed = n - n_alive
-        p.n = n = n_alive
+        p.truncate(n_alive)     # the sort put the removed particles after the live ones
+        n = n_alive
         self._tick("sort")
         max_nbr = self.grid.build(self.xp, p.h, n, self.active, self.hq, self.ihq)
         self._tick("neighbours")
@@ -383,42 +388,48 @@ class PBFSolver:
             self.p.v[i] = v
             self.xp[i] = x + dt * v
 
-    def follow_sort(self, field, zero_on_emit: bool = False) -> None:
-        """Register a per-particle field (capacity-long) that the spatial sort must move with
-        the particles; with ``zero_on_emit`` an emitted particle starts with 0 in it (its slot
-        may hold a removed particle's value). Before the first step only: the sort and emit
-        kernels are compiled with the lists."""
-        if self._sort_compiled:
+    def follow_sort(self, field, zero_on_emit: bool = False, name: str | None = None) -> None:
+        """Register a per-particle field (capacity-long) in the particles' registry
+        (``particles.fields.add``, which names every rule): the sort, the split/merge compaction
+        and every other permutation move it with the particles, children of a split copy it, a
+        merge takes the mass-weighted mean (float) or the owner's value (integer); with
+        ``zero_on_emit`` an emitted particle starts with 0 in it (its slot may hold a removed
+        particle's value). A field already registered only gets ``zero_on_emit``. Before the
+        first step only: the kernels are compiled with the list."""
+        reg = self.p.fields
+        if reg.frozen:
             raise RuntimeError("follow_sort: the sort kernels are already compiled; register fields before the first step")
-        c = self.p.capacity
-        if field.shape != (c,):
-            raise ValueError(f"follow_sort: expected a field of shape ({c},), got {field.shape}")
-        if isinstance(field, ti.MatrixField):
-            scratch = ti.Matrix.field(field.n, field.m, field.dtype, c) if field.m > 1 else \
-                ti.Vector.field(field.n, field.dtype, c)
-        else:
-            scratch = ti.field(field.dtype, c)
-        self._sorted.append((field, scratch))
-        if zero_on_emit:
-            self._emit_zero.append(field)
+        if field.shape != (self.p.capacity,):
+            raise ValueError(f"follow_sort: expected a field of shape ({self.p.capacity},), got {field.shape}")
+        if reg.entry(field) is not None:
+            if zero_on_emit:
+                reg.set_rules(field, emit=0)
+            return
+        reg.add(name or f"sorted{len(reg)}", field, "user", emit=0 if zero_on_emit else IGNORE)
+
+    @property
+    def _sorted(self) -> list:
+        """(field, scratch) of every registered per-particle field: what the sort moves."""
+        return self.p.fields.pairs
 
     def _reorder(self, n: int) -> None:
         """Apply the grid's new order to every registered field, then compute h^±a."""
-        self._sort_compiled = True
+        self.p.fields.freeze("solver sort")
         self._k_gather(n)
         self._k_scatter_back(n)
+        self.p.fields.permuted(n)
 
     @ti.kernel
     def _k_gather(self, n: ti.i32):
         for i in range(n):
             o = self.grid.order[i]
-            for f, sc in ti.static(self._sorted):
+            for f, sc in ti.static(self.p.fields.pairs):
                 sc[i] = f[o]
 
     @ti.kernel
     def _k_scatter_back(self, n: ti.i32):
         for i in range(n):
-            for f, sc in ti.static(self._sorted):
+            for f, sc in ti.static(self.p.fields.pairs):
                 f[i] = sc[i]
             q = ti.pow(self.p.h[i], PAIR_EXP)
             self.hq[i] = q
@@ -634,14 +645,16 @@ class PBFSolver:
     def emit(self, count: int, disc_offset: int, center, velocity, level: int) -> int:
         """Append ``count`` particles of ``level`` at ``center`` + the disc points from
         ``disc_offset`` (set_disc), all with ``velocity``; returns how many (the live count
-        and next pid of the particle store are updated here, their one owner for emission)."""
+        and next pid of the particle store advance through ``Particles.grow``). The other
+        registered fields take their emit rule (``particles.fields``)."""
         p, t = self.p, self.table
-        self._sort_compiled = True
+        if p.n + count > p.capacity:
+            raise ValueError(f"emit: {p.n} + {count} particles exceed the capacity {p.capacity}")
+        p.fields.freeze("solver emit")
         c = np.asarray(center, np.float32); v = np.asarray(velocity, np.float32)
         self._k_emit(p.n, count, disc_offset, p.next_pid, c[0], c[1], c[2], v[0], v[1], v[2],
                      float(t.mass(level)), float(t.radius(level)), float(t.support(level)), int(level))
-        p.n += count
-        p.next_pid += count
+        p.grow(count)
         return count
 
     @ti.kernel
@@ -654,7 +667,7 @@ class PBFSolver:
             self.p.m[i] = m; self.p.r[i] = r; self.p.h[i] = h
             self.p.level[i] = level
             self.p.pid[i] = pid0 + k
-            self.active[i] = 1
-            # the slot may hold a removed particle's state (rho_off, wabs, xsph_boost, ...)
-            for f in ti.static(self._emit_zero):
-                f[i] = 0
+            # every other registered field with an emit value (active = 1; rho_off, wabs,
+            # xsph_boost = 0: the slot may hold a removed particle's state)
+            for f, val in ti.static(self.p.fields.emit_set):
+                f[i] = val
