@@ -23,11 +23,17 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
 
-def soak(scene: str, method: str, n_star: int, frames: int, check_every: int, seed: int) -> dict:
+def soak(scene: str, method: str, n_star: int, frames: int, check_every: int, seed: int,
+         tsp_clock_ms: float = 0.0) -> dict:
     from vipfluid import Simulation
-    sim = Simulation(scene, n_star=n_star, method=method, seed=seed)
+    # vip-tsp: a model clock of tsp_clock_ms a frame keeps tau < 0, so Alg. 3 runs every frame (at
+    # a small n* the default clock, the paper's GPU, gives tau > 0 and vip-tsp would be vip)
+    temporal = {"clock_c0_ms": tsp_clock_ms} if method == "vip-tsp" and tsp_clock_ms > 0 else None
+    sim = Simulation(scene, n_star=n_star, method=method, seed=seed, temporal=temporal)
     out = {"scene": scene, "method": method, "n_star": n_star, "seed": seed, "frames": 0, "nonfinite": 0,
-           "outside_max": 0, "mass_drift_max": 0.0, "max_speed": 0.0, "status": "ok"}
+           "outside_max": 0, "mass_drift_max": 0.0, "max_speed": 0.0, "status": "ok",
+           "temporal": temporal or {}, "active_fraction_mean": 0.0}
+    act = []
     t0 = time.perf_counter()
     m_level = None
     try:
@@ -35,6 +41,7 @@ def soak(scene: str, method: str, n_star: int, frames: int, check_every: int, se
             s = sim.step()
             out["frames"] = f
             out["max_speed"] = max(out["max_speed"], float(s.max_speed))
+            act.append(s.active_fraction)
             if f % check_every == 0 or f == frames:
                 st = sim.state()
                 bad = int((~np.isfinite(st["x"])).sum() + (~np.isfinite(st["v"])).sum())
@@ -54,14 +61,16 @@ def soak(scene: str, method: str, n_star: int, frames: int, check_every: int, se
     except Exception as err:     # the soak reports, it does not stop at the first failure
         out["status"] = f"{type(err).__name__}: {err}"
     out["wall_s"] = time.perf_counter() - t0
+    out["active_fraction_mean"] = float(np.mean(act)) if act else 1.0
     return out
 
 
 def table(rows: list[dict]) -> str:
-    lines = ["| scene | method | n* | frames | non-finite values | outside domain (max) | mass drift (max) | "
-             "largest speed (m/s) | wall (s) | status |", "|---|---|---:|---:|---:|---:|---:|---:|---:|---|"]
+    lines = ["| scene | method | n* | frames | active | non-finite values | outside domain (max) | mass drift (max) | "
+             "largest speed (m/s) | wall (s) | status |", "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
     for r in rows:
-        lines.append(f"| {r['scene']} | {r['method']} | {r['n_star']} | {r['frames']} | {r['nonfinite']} | "
+        lines.append(f"| {r['scene']} | {r['method']} | {r['n_star']} | {r['frames']} | {r.get('active_fraction_mean', 1.0):.2f} | "
+                     f"{r['nonfinite']} | "
                      f"{r['outside_max']} | {r['mass_drift_max']:.2e} | {r['max_speed']:.2f} | {r['wall_s']:.0f} | "
                      f"{r['status']} |")
     return "\n".join(lines)
@@ -76,14 +85,18 @@ def main(argv=None) -> int:
     ap.add_argument("--check-every", type=int, default=50)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--tsp-clock-ms", type=float, default=200.0,
+                    help="vip-tsp's model clock (ms a frame; 200: tau < 0, Alg. 3 on every frame; 0: the default clock)")
     a = ap.parse_args(argv)
     rows = json.loads(a.out.read_text()) if a.out and a.out.exists() else []
-    done = {(r["scene"], r["method"], r["n_star"], r["frames"]) for r in rows}
+    key = lambda r: (r["scene"], r["method"], r["n_star"], r["frames"], json.dumps(r.get("temporal") or {}, sort_keys=True))
+    done = {key(r) for r in rows}
     for scene in a.scenes.split(","):
         for method in a.methods.split(","):
-            if (scene, method, a.n_star, a.frames) in done:
+            temporal = {"clock_c0_ms": a.tsp_clock_ms} if method == "vip-tsp" and a.tsp_clock_ms > 0 else {}
+            if (scene, method, a.n_star, a.frames, json.dumps(temporal, sort_keys=True)) in done:
                 continue
-            r = soak(scene, method, a.n_star, a.frames, a.check_every, a.seed)
+            r = soak(scene, method, a.n_star, a.frames, a.check_every, a.seed, a.tsp_clock_ms)
             rows.append(r)
             print(f"{scene} {method}: {r['frames']} frames, {r['status']}, max speed {r['max_speed']:.2f} m/s, "
                   f"{r['wall_s']:.0f} s", flush=True)
