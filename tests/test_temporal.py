@@ -122,8 +122,25 @@ def _run(method, frames, temporal=None, n_star=250):
     out = []
     for _ in range(frames):
         s = sim.step()
-        out.append((s, dict(sim.tsp.last) if sim.tsp else None, int(sim.solver.grid.n_nbr.to_numpy()[:sim.particles.n].sum())))
+        n = sim.particles.n
+        d = sim.particles.numpy()
+        out.append((s, dict(sim.tsp.last) if sim.tsp else None, int(sim.solver.grid.n_nbr.to_numpy()[:n].sum()),
+                    {"pid": d["pid"], "level": d["level"], "active": sim.solver.active.to_numpy()[:n].copy()}))
     return sim, out
+
+
+def test_unsolved_particles_do_not_split_in_the_next_frame(runs):
+    """Alg. 3 l. 16: a particle unsolved in frame f keeps at least its level through frame f+1's
+    events (its pid survives a split as child 0's, so a split would show as a finer level)."""
+    rows = runs["on"][1]
+    checked = 0
+    for (_, _, _, a), (_, _, _, b) in zip(rows[2:], rows[3:]):
+        unsolved = dict(zip(a["pid"][a["active"] == 0].tolist(), a["level"][a["active"] == 0].tolist()))
+        after = dict(zip(b["pid"].tolist(), b["level"].tolist()))
+        both = [q for q in unsolved if q in after]
+        assert all(after[q] >= unsolved[q] for q in both), [(q, unsolved[q], after[q]) for q in both if after[q] < unsolved[q]][:5]
+        checked += len(both)
+    assert checked > 1000
 
 
 @pytest.fixture(scope="module")

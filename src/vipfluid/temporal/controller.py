@@ -26,10 +26,16 @@ def _k_copy_f32(n: ti.i32, src: ti.template(), dst: ti.template()):
 
 
 @ti.kernel
-def _k_pause_splits(n: ti.i32, active: ti.template(), level: ti.template(), target: ti.template()):
+def _k_pause_splits(n: ti.i32, paused: ti.template(), level: ti.template(), target: ti.template()):
     for i in range(n):
-        if active[i] == 0:
+        if paused[i] != 0:
             target[i] = ti.max(target[i], level[i])
+
+
+@ti.kernel
+def _k_mark_unsolved(n: ti.i32, active: ti.template(), paused: ti.template()):
+    for i in range(n):
+        paused[i] = 1 - ti.min(active[i], 1)
 
 
 class FrameClock:
@@ -56,6 +62,11 @@ class TemporalController:
         self.seed = int(seed)
         self.grid = CoarseGrid(lo, hi, cfg.grid, table.n_levels)
         solver.passive = self.grid
+        # Alg. 3 l. 16: "pause the splitting behaviour of i* for the next frame". The activation
+        # toggle itself is cleared before the next frame's events (measure_density solves every
+        # particle), so the frame's unsolved particles are marked in a field of their own; it
+        # follows sort, split (children stay paused), merge (paused if either was) and compaction
+        self.paused = particles.fields.new("tsp_paused", ti.i32, owner="temporal", split="copy", merge="max", emit=0)
         self.m_star = float(table.m_star)
         self.frame = 0
         self.last: dict = {"tau": math.inf, "beta": 1.0, "active_fraction": 1.0, "p_mean": 1.0}
@@ -67,8 +78,8 @@ class TemporalController:
 
     def pause_splits(self, target, n: int) -> None:
         """Alg. 3 l. 16: last frame's inactive particles do not split in this frame."""
-        if n and self.solver.n_inactive:
-            _k_pause_splits(n, self.solver.active, self.p.level, target)
+        if n:
+            _k_pause_splits(n, self.paused, self.p.level, target)
 
     def begin_frame(self, tau: float) -> dict:
         """Choose this frame's active set from tau (Eq. 11) and return tau, beta, p_mean."""
@@ -90,6 +101,9 @@ class TemporalController:
         return self.last
 
     def end_frame(self) -> None:
-        """Downsample the solved velocities and every particle's kinetic energy (l. 4-5, 13, 17)."""
+        """Downsample the solved velocities and every particle's kinetic energy (l. 4-5, 13, 17),
+        and mark this frame's unsolved particles for l. 16."""
         p = self.p
+        if p.n:
+            _k_mark_unsolved(p.n, self.solver.active, self.paused)
         self.grid.splat(p.n, p.x, p.v, p.m, p.level, self.solver.active, 1)
