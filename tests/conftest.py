@@ -24,6 +24,20 @@ def taichi_cpu(request):
     yield
 
 
+@pytest.fixture(autouse=True)
+def taichi_fresh_per_test(request):
+    """Modules that set ``FRESH_RUNTIME_PER_TEST = True`` (no Taichi objects in module-scoped
+    fixtures) get a fresh runtime before every test: a Simulation built first in a fresh runtime
+    allocates the same fields with the same ids as the same Simulation built first in any other,
+    so Taichi's offline cache serves its kernels instead of compiling them again
+    (docs/decisions/test-suite-time.md)."""
+    if getattr(request.module, "FRESH_RUNTIME_PER_TEST", False):
+        from vipfluid import backend
+        backend.reset()
+        backend.init("cpu", threads=getattr(request.module, "TAICHI_THREADS", None))
+    yield
+
+
 def box_scene(domain, blocks, **extra):
     """A scene dict for tests: a box domain with fluid blocks."""
     from vipfluid.scenes import scene_from_dict
@@ -45,8 +59,18 @@ def rng():
     return np.random.default_rng(1234)
 
 
+# Modules that take longest (measured with --durations, 2-core machine), started first: pytest-xdist
+# (--dist loadfile) hands modules to the two workers in collection order, and a long module
+# handed out last leaves one worker idle at the end (docs/decisions/test-suite-time.md).
+SLOW_FIRST = ("test_eval.py", "test_temporal.py", "test_methods.py", "test_neutral_adaptivity.py", "test_physics.py",
+              "test_eval_dask.py", "test_viewer.py", "test_adaptivity.py", "test_sources.py", "test_cli.py")
+
+
 def pytest_collection_modifyitems(config, items):
-    """Tests marked `gpu` run only where a CUDA or Vulkan device can be initialised."""
+    """Slow modules first (the order of tests within a module is kept). Tests marked `gpu` run
+    only where a CUDA or Vulkan device can be initialised."""
+    rank = {name: k for k, name in enumerate(SLOW_FIRST)}
+    items.sort(key=lambda it: rank.get(it.path.name, len(rank)))       # stable: the rest keep their order
     if not any("gpu" in item.keywords for item in items):
         return
     from vipfluid.backend import gpu_available

@@ -8,6 +8,8 @@ import taichi as ti
 from vipfluid.adaptivity import Adaptivity, AdaptivityConfig
 from vipfluid.solver.particles import LevelTable, Particles
 
+FRESH_RUNTIME_PER_TEST = True   # a fresh Taichi runtime per test: kernels from the offline cache (conftest)
+
 R_STAR = 0.01
 EPS32 = float(np.finfo(np.float32).eps)
 

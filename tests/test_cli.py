@@ -10,6 +10,8 @@ import pytest
 
 from vipfluid.cli import main
 
+FRESH_RUNTIME_PER_TEST = True   # a fresh Taichi runtime per test: kernels from the offline cache (conftest)
+
 PY = sys.executable
 
 

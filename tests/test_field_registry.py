@@ -15,6 +15,8 @@ from vipfluid.solver.particles import KEEP, MAX, LevelTable, Particles
 from vipfluid.solver.pbf import PBFSolver
 from vipfluid.viewer.checkpoint import Checkpoint
 
+FRESH_RUNTIME_PER_TEST = True   # a fresh Taichi runtime per test: kernels from the offline cache (conftest)
+
 R_STAR = 0.01
 # capacity-sized fields that are per-substep or per-frame scratch, rewritten before they are read
 SOLVER_SCRATCH = {"dx", "lam", "rho", "err", "omega", "v2", "alive", "hq", "ihq"}

@@ -9,6 +9,8 @@ from vipfluid.cli import main
 from vipfluid.config import ConfigError
 
 
+FRESH_RUNTIME_PER_TEST = True   # a fresh Taichi runtime per test: kernels from the offline cache (conftest)
+
 def test_a_cli_run_rebuilt_from_its_manifest_gives_the_same_bits(tmp_path):
     out = tmp_path / "run"
     rc = main(["run", "--scene", "single-dam", "--method", "vip", "--n-star", "250", "--frames", "6",

@@ -11,6 +11,8 @@ from vipfluid.config import ConfigError
 from vipfluid.saliency.fovea import fovea_levels_np
 
 
+FRESH_RUNTIME_PER_TEST = True   # a fresh Taichi runtime per test: kernels from the offline cache (conftest)
+
 @pytest.mark.parametrize("method", ["fovfluid", "vip"])
 def test_adaptive_methods_run_and_conserve_mass(method):
     sim = Simulation("single-dam", n_star=300, method=method, gaze="fixed:0.5,0.5,0.6", view_size=(160, 90))

@@ -16,6 +16,8 @@ from vipfluid.solver.kernels import (cubic_np, cubic_wall_fraction_grad_ti, cubi
                                      cubic_wall_fraction_ti, density_terms_ti)
 from vipfluid.solver.particles import LevelTable, Particles
 
+FRESH_RUNTIME_PER_TEST = True   # a fresh Taichi runtime per test: kernels from the offline cache (conftest)
+
 R_STAR = 0.01
 
 

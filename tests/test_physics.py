@@ -9,6 +9,8 @@ import pytest
 from conftest import box_scene, n_star_for
 from vipfluid import Simulation
 
+FRESH_RUNTIME_PER_TEST = True   # a fresh Taichi runtime per test: kernels from the offline cache (conftest)
+
 VALIDATION = Path(__file__).resolve().parent / "data" / "dam_break_koshizuka_oka_1996.csv"   # source: data/README.md
 
 

@@ -7,6 +7,8 @@ import sys
 import pytest
 
 
+FRESH_RUNTIME_PER_TEST = True   # a fresh Taichi runtime per test: kernels from the offline cache (conftest)
+
 def _main(argv):
     from vipfluid.cli import main
     return main(argv)

@@ -7,6 +7,8 @@ from vipfluid import Simulation
 from vipfluid.adaptivity import AdaptivityConfig
 
 
+FRESH_RUNTIME_PER_TEST = True   # a fresh Taichi runtime per test: kernels from the offline cache (conftest)
+
 def _run(every, frames=8):
     sim = Simulation("single-dam", n_star=250, method="vip", view_size=(160, 90),
                      adaptivity={"saliency_every": every})

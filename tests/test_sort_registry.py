@@ -6,6 +6,8 @@ import taichi as ti
 from vipfluid import Simulation
 
 
+FRESH_RUNTIME_PER_TEST = True   # a fresh Taichi runtime per test: kernels from the offline cache (conftest)
+
 def _tagged(method):
     sim = Simulation("single-dam", n_star=250, method=method, view_size=(160, 90))
     p = sim.particles

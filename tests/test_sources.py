@@ -9,6 +9,8 @@ import pytest
 from vipfluid import Simulation
 
 
+FRESH_RUNTIME_PER_TEST = True   # a fresh Taichi runtime per test: kernels from the offline cache (conftest)
+
 def _jet_scene(**kw):
     extra = dict(emitters=[{"center": [0.5, 0.9, 0.5], "direction": [0, -1, 0], "speed": 2.0, "radius": 0.06}],
                  fluid={"blocks": [{"min": [0, 0, 0], "max": [1, 0.1, 1]}], "reference_volume": 0.1})
