@@ -31,7 +31,7 @@ def soak(scene: str, method: str, n_star: int, frames: int, check_every: int, se
     temporal = {"clock_c0_ms": tsp_clock_ms} if method == "vip-tsp" and tsp_clock_ms > 0 else None
     sim = Simulation(scene, n_star=n_star, method=method, seed=seed, temporal=temporal)
     out = {"scene": scene, "method": method, "n_star": n_star, "seed": seed, "frames": 0, "nonfinite": 0,
-           "outside_max": 0, "mass_drift_max": 0.0, "max_speed": 0.0, "status": "ok",
+           "outside_max": 0, "mass_drift_max": 0.0, "max_speed": 0.0, "max_speed_frame": 0, "status": "ok",
            "temporal": temporal or {}, "active_fraction_mean": 0.0}
     act = []
     t0 = time.perf_counter()
@@ -40,7 +40,8 @@ def soak(scene: str, method: str, n_star: int, frames: int, check_every: int, se
         for f in range(1, frames + 1):
             s = sim.step()
             out["frames"] = f
-            out["max_speed"] = max(out["max_speed"], float(s.max_speed))
+            if float(s.max_speed) > out["max_speed"]:
+                out["max_speed"], out["max_speed_frame"] = float(s.max_speed), f
             act.append(s.active_fraction)
             if f % check_every == 0 or f == frames:
                 st = sim.state()
@@ -67,11 +68,11 @@ def soak(scene: str, method: str, n_star: int, frames: int, check_every: int, se
 
 def table(rows: list[dict]) -> str:
     lines = ["| scene | method | n* | frames | active | non-finite values | outside domain (max) | mass drift (max) | "
-             "largest speed (m/s) | wall (s) | status |", "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+             "largest speed (m/s) (frame) | wall (s) | status |", "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
     for r in rows:
         lines.append(f"| {r['scene']} | {r['method']} | {r['n_star']} | {r['frames']} | {r.get('active_fraction_mean', 1.0):.2f} | "
                      f"{r['nonfinite']} | "
-                     f"{r['outside_max']} | {r['mass_drift_max']:.2e} | {r['max_speed']:.2f} | {r['wall_s']:.0f} | "
+                     f"{r['outside_max']} | {r['mass_drift_max']:.2e} | {r['max_speed']:.2f} ({r.get('max_speed_frame', '-')}) | {r['wall_s']:.0f} | "
                      f"{r['status']} |")
     return "\n".join(lines)
 
