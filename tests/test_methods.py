@@ -63,3 +63,13 @@ def test_vip_500_frames_conserves_and_stays_within_3x_hires_density_error():
     # after the start-up transient (the first split of the whole baseline)
     assert max(s.density_error_max for s in vs[5:]) <= 3 * max(s.density_error_max for s in hs[5:])
     assert sum(s.splits for s in vs) > 0 and sum(s.merges for s in vs) > 0   # it did adapt
+
+
+def test_a_vanishing_cfl_step_is_a_blow_up_not_a_zero_division(monkeypatch):
+    """A run whose speeds explode reaches dt = 0 in the CFL step before any value is NaN: it
+    stops with the blow-up's one line (FloatingPointError), not a ZeroDivisionError."""
+    sim = Simulation("single-dam", n_star=40, method="lores", view_size=(160, 90))
+    sim.step()
+    monkeypatch.setattr(sim.solver, "cfl_dt", lambda remaining: 0.0)
+    with pytest.raises(FloatingPointError, match="CFL time step fell to 0.0 s.*blew up"):
+        sim.step()

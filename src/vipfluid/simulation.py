@@ -331,6 +331,9 @@ class Simulation:
         while remaining > 1e-12:
             left = cfg.max_substeps - sub
             dt = self.solver.cfl_dt(remaining)
+            if not (math.isfinite(dt) and dt > 0.0):
+                raise FloatingPointError(f"frame {self.frame + 1}: the CFL time step fell to {dt} s, largest speed "
+                                         f"{self._max_speed():.3g} m/s (the simulation blew up)")
             n_needed = math.ceil(remaining / dt - 1e-9)
             if n_needed > left:
                 if "cfl" not in warnings:
