@@ -18,10 +18,14 @@ def taichi_cpu(request):
     to_numpy) once the adaptive methods carried more per-particle state. A module that sets
     ``TAICHI_THREADS`` gets that many threads even under an xdist worker (bit-for-bit tests
     that must see thread-order races)."""
+    _fresh_runtime(request)
+    yield
+
+
+def _fresh_runtime(request):
     from vipfluid import backend
     backend.reset()
     backend.init("cpu", threads=getattr(request.module, "TAICHI_THREADS", None))
-    yield
 
 
 @pytest.fixture(autouse=True)
@@ -32,9 +36,7 @@ def taichi_fresh_per_test(request):
     so Taichi's offline cache serves its kernels instead of compiling them again
     (docs/decisions/test-suite-time.md)."""
     if getattr(request.module, "FRESH_RUNTIME_PER_TEST", False):
-        from vipfluid import backend
-        backend.reset()
-        backend.init("cpu", threads=getattr(request.module, "TAICHI_THREADS", None))
+        _fresh_runtime(request)
     yield
 
 

@@ -13,6 +13,8 @@ import math
 
 import taichi as ti
 
+from ..solver.particles import COPY, MAX
+
 from .config import TemporalConfig
 from .grids import CoarseGrid
 from .importance import activation_probability, cell_importance, importance, sample_active
@@ -66,7 +68,7 @@ class TemporalController:
         # toggle itself is cleared before the next frame's events (measure_density solves every
         # particle), so the frame's unsolved particles are marked in a field of their own; it
         # follows sort, split (children stay paused), merge (paused if either was) and compaction
-        self.paused = particles.fields.new("tsp_paused", ti.i32, owner="temporal", split="copy", merge="max", emit=0)
+        self.paused = particles.fields.new("tsp_paused", ti.i32, owner="temporal", split=COPY, merge=MAX, emit=0)
         self.m_star = float(table.m_star)
         self.frame = 0
         self.last: dict = {"tau": math.inf, "beta": 1.0, "active_fraction": 1.0, "p_mean": 1.0}
