@@ -73,3 +73,69 @@ def test_shipped_inflow_scenes_run_and_keep_balance():
         assert np.isfinite(sim.state()["v"]).all()
         m = float(sim.table.mass(sim.emitters[0].level))
         assert s.mass == pytest.approx(sim.initial_mass + (sim.emitted_total - sim.removed_total) * m, rel=1e-6)
+
+
+def test_narrow_nozzle_discs_never_overlap_and_keep_the_volume_rate():
+    """A nozzle narrower than about two particles held one centred point whose layers, emitted
+    at the exact volume rate, lay 0.44 dx apart (jet-impact, n* = 250, level 1): the solver
+    pushed them apart at up to 31 m/s. The disc is now the half-shifted lattice then."""
+    from vipfluid.solver.sources import MIN_LAYER_RATIO, best_disc, layer_spacing
+    R = 0.1
+    for dx in np.linspace(0.03, 0.19, 81):
+        disc, sp = best_disc((0, -1, 0), R, dx)
+        assert sp == pytest.approx(layer_spacing(len(disc), dx, R))       # volume rate exact
+        assert np.allclose(disc.mean(axis=0), 0.0, atol=1e-12)          # centred on the nozzle
+        assert np.all(np.hypot(disc[:, 0], disc[:, 2]) <= R + 1e-12)
+        assert sp >= MIN_LAYER_RATIO * dx, dx
+    disc, sp = best_disc((0, -1, 0), R, 0.117)       # the case that sprayed
+    assert len(disc) == 2 and sp / 0.117 > 0.85
+
+
+def test_emitter_skips_a_level_whose_layers_would_overlap(monkeypatch):
+    """With the three packings every spacing of a 0.1 m nozzle qualifies at the shipped ratio, so
+    the rule is exercised with a stricter one: a level without a qualifying disc is not emitted
+    at, the next finer one is."""
+    from vipfluid.scenes.schema import Emitter
+    from vipfluid.solver import sources
+    monkeypatch.setattr(sources, "MIN_LAYER_RATIO", 1.3)
+    spec = Emitter(center=[0, 1, 0], direction=[0, -1, 0], speed=1.0, radius=0.1)
+    bad = [dx for dx in np.linspace(0.1, 0.6, 400) if sources.best_disc(spec.direction, 0.1, dx)[1] < 1.3 * dx]
+    good = [dx for dx in np.linspace(0.02, 0.1, 400) if sources.best_disc(spec.direction, 0.1, dx)[1] >= 1.3 * dx]
+    assert bad and len(good) >= 2
+    levels = {0: float(good[0]), 1: float(good[-1]), 2: float(bad[0])}
+    st = sources.EmitterState(spec, levels[2], 2, 0, levels=levels)
+    assert st.skipped == [2] and st.levels == [0, 1]
+    assert st.level == 1                              # asked for 2: the nearest finer level
+    st.set_level(2)
+    assert st.level == 1
+    st.set_level(0)
+    assert st.level == 0
+    assert st.size == sum(len(st._discs[lv][0]) for lv in st.levels)
+    only = sources.EmitterState(spec, levels[2], 2, 0)        # one level: kept, with a warning
+    assert only.level == 2 and only.skipped == []
+
+
+def test_level_switch_never_emits_into_the_last_layer():
+    """After a switch the first layer of the new level leaves at least MIN_LAYER_RATIO of the two
+    levels' mean spacing behind the last layer of the old one (in distance travelled)."""
+    from vipfluid.scenes.schema import Emitter
+    from vipfluid.solver.sources import MIN_LAYER_RATIO, EmitterState
+    spec = Emitter(center=[0, 1, 0], direction=[0, -1, 0], speed=3.0, radius=0.1)
+    levels = {1: 0.117, 2: 0.147}            # jet-impact at n* = 250
+    rng = np.random.default_rng(3)
+    st = EmitterState(spec, levels[2], 2, 0, levels=levels)
+    t, dt, pos = 0.0, 1.0 / 240, []         # (distance travelled by the flow at emission, level)
+    flow = 0.0
+    for step in range(3000):
+        if step % 7 == 0:
+            st.set_level(int(rng.integers(1, 3)))
+        lv = st.level
+        for off in st.layers_due(t, dt):
+            pos.append((flow + spec.speed * dt - off, lv))
+        flow += spec.speed * dt
+        t += dt
+    gaps = [(b[0] - a[0]) / (MIN_LAYER_RATIO * 0.5 * (levels[a[1]] + levels[b[1]])) for a, b in zip(pos, pos[1:])]
+    assert min(gaps) >= 1 - 1e-9
+    # the inflow stays within a few per cent of the nozzle's (switches every 7 substeps here)
+    vol = sum(len(st._discs[lv][0]) * levels[lv] ** 3 for _, lv in pos)
+    assert vol == pytest.approx(math.pi * 0.1**2 * flow, rel=0.1)

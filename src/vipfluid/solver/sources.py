@@ -24,22 +24,53 @@ def fill_box(lo, hi, dx: float, rng: np.random.Generator, jitter: float) -> np.n
     return p
 
 
-def disc_points(direction, radius: float, dx: float) -> np.ndarray:
-    """Square-lattice points of spacing dx in the disc of ``radius`` perpendicular to ``direction``."""
+# a layer spacing below this fraction of the particle spacing makes consecutive layers overlap:
+# the solver then pushes them apart within one substep (up to 30 m/s at n* = 250 on jet-impact,
+# docs/decisions/emitters.md), so such a disc is not used
+MIN_LAYER_RATIO = 0.8
+PACKINGS = ((0.0, 0.0), (0.5, 0.0), (0.5, 0.5))    # lattice offsets (in dx) tried for a disc
+
+
+def disc_points(direction, radius: float, dx: float, offset=(0.0, 0.0)) -> np.ndarray:
+    """Square-lattice points of spacing dx in the disc of ``radius`` perpendicular to ``direction``,
+    the lattice shifted by ``offset`` (in units of dx) from the disc's centre."""
     d = np.asarray(direction, np.float64); d = d / np.linalg.norm(d)
     a = np.array([1.0, 0.0, 0.0]) if abs(d[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
     u = np.cross(d, a); u /= np.linalg.norm(u)
     w = np.cross(d, u)
     k = int(math.ceil(radius / dx)) + 1
+    ou, ow = offset
     pts = []
     for i in range(-k, k + 1):
         for j in range(-k, k + 1):
-            # offset half a cell when that packs the disc better (even count across)
-            if (i * dx) ** 2 + (j * dx) ** 2 <= radius * radius:
-                pts.append(i * dx * u + j * dx * w)
+            a_, b_ = (i + ou) * dx, (j + ow) * dx
+            if a_ * a_ + b_ * b_ <= radius * radius:
+                pts.append(a_ * u + b_ * w)
     if not pts:
         pts = [np.zeros(3)]
     return np.asarray(pts)
+
+
+def layer_spacing(k: int, dx: float, radius: float) -> float:
+    """Distance between layers of a k-point disc that emits exactly the nozzle's volume rate."""
+    return k * dx**3 / (math.pi * radius**2)
+
+
+def best_disc(direction, radius: float, dx: float) -> tuple[np.ndarray, float]:
+    """The disc of spacing ``dx`` for a nozzle of ``radius``, and its layer spacing.
+
+    The centred lattice unless its layers would overlap (layer spacing < MIN_LAYER_RATIO dx:
+    a nozzle narrower than about 1.8 dx holds one centred point); then the half-shifted lattice
+    whose layer spacing is closest to dx among those that do not overlap. If none qualifies the
+    centred one is returned and the caller decides (``layer_spacing`` / dx < MIN_LAYER_RATIO)."""
+    cands = []
+    for off in PACKINGS:
+        disc = disc_points(direction, radius, dx, off)
+        cands.append((disc, layer_spacing(len(disc), dx, radius)))
+    if cands[0][1] >= MIN_LAYER_RATIO * dx:
+        return cands[0]
+    ok = [c for c in cands[1:] if c[1] >= MIN_LAYER_RATIO * dx]
+    return min(ok, key=lambda c: abs(c[1] / dx - 1.0)) if ok else cands[0]
 
 
 class EmitterState:
@@ -50,25 +81,46 @@ class EmitterState:
     particles wide would otherwise emit up to 50 % too much or too little).
 
     ``levels`` ({level: dx}) gives the emitter one disc per level (adaptive methods): it emits at
-    ``level``, and :meth:`set_level` switches the disc, keeping the fraction of the layer
-    already travelled, so the volume rate stays exact across a switch. The discs lie one after
+    ``level``, and :meth:`set_level` switches the disc; the first layer after a switch leaves
+    once the last one is at least MIN_LAYER_RATIO of their mean particle spacing away. A level whose disc's
+    layers would overlap (spacing < MIN_LAYER_RATIO dx: a nozzle narrower than about two of its
+    particles) is not emitted at: the next finer one is (``skipped`` lists them). The discs lie one after
     the other in the solver's disc buffer from ``offset`` on (:meth:`all_discs`)."""
 
     def __init__(self, spec, dx: float, level: int, offset: int, levels: dict | None = None):
         self.spec = spec
         self.dir = np.asarray(spec.direction, np.float64) / np.linalg.norm(spec.direction)
         self._discs: dict[int, tuple[np.ndarray, int, float]] = {}
+        cands = {int(lv): best_disc(self.dir, spec.radius, d) + (d,) for lv, d in sorted((levels or {level: dx}).items())}
+        # a level whose layers would overlap is not emitted at (the adaptivity coarsens later);
+        # if every level would, the finest is kept and the run says so
+        ok = [lv for lv, (_, sp, d) in cands.items() if sp >= MIN_LAYER_RATIO * d] or [min(cands)]
+        self.skipped = sorted(set(cands) - set(ok))
+        for lv in ok:
+            disc, sp, d = cands[lv]
+            if sp < MIN_LAYER_RATIO * d:
+                log.warning("emitter at %s: the nozzle (radius %.3g m) is narrower than this level's particles "
+                            "(spacing %.3g m); its layers overlap (%.2f dx apart), raise n* or the radius",
+                            list(spec.center), spec.radius, d, sp / d)
         off = offset
-        for lv, d in sorted((levels or {level: dx}).items()):
-            disc = disc_points(self.dir, spec.radius, d)
-            self._discs[int(lv)] = (disc, off, len(disc) * d**3 / (math.pi * spec.radius**2))
+        self._spacing = {}
+        for lv in ok:
+            disc, sp, d = cands[lv]
+            self._discs[lv] = (disc, off, sp)
+            self._spacing[lv] = d
             off += len(disc)
         self.size = off - offset          # disc slots used in the buffer
-        self.level = int(level)
+        self.level = self._allowed(level)
         self.travel = self.dx  # emit the first layer at the start time
+        self.due = self.dx     # travel at which the next layer leaves (> dx once after a switch)
         self.emitted = 0
         self.refused = 0
         self.recent: list[tuple[int, int]] = []   # (first pid, count) of the last layers emitted
+
+    def _allowed(self, level: int) -> int:
+        """The coarsest emitting level not coarser than ``level`` (else the finest there is)."""
+        finer = [lv for lv in self._discs if lv <= level]
+        return max(finer) if finer else min(self._discs)
 
     @property
     def disc(self) -> np.ndarray:
@@ -91,11 +143,18 @@ class EmitterState:
         return np.concatenate([self._discs[lv][0] for lv in self.levels])
 
     def set_level(self, level: int) -> None:
-        level = int(min(max(level, self.levels[0]), self.levels[-1]))
+        """Emit at ``level`` from the next layer on, or at the nearest finer level whose layers do
+        not overlap (docs/decisions/emitters.md)."""
+        level = self._allowed(int(level))
         if level != self.level:
-            frac = self.travel / self.dx
+            # travel stays the distance the last layer has moved (the old rule rescaled it by the
+            # ratio of the layer spacings and could emit the new level's first layer into the
+            # old one's last: a 2 -> 1 switch at n* = 250 sent such a pair off at 12 m/s); the
+            # first layer of the new level leaves once the last one is far enough not to overlap
+            # it, which emits up to MIN_LAYER_RATIO dx less flow per switch than the nozzle's
+            gap = MIN_LAYER_RATIO * 0.5 * (self._spacing[self.level] + self._spacing[level])
             self.level = level
-            self.travel = frac * self.dx
+            self.due = max(self.dx, gap)
 
     def layers_due(self, t: float, dt: float) -> list[float]:
         """Offsets along the direction of the layers to emit in the substep [t, t+dt)."""
@@ -104,7 +163,8 @@ class EmitterState:
             return []
         self.travel += s.speed * dt
         out = []
-        while self.travel >= self.dx:
-            self.travel -= self.dx
+        while self.travel >= self.due:
+            self.travel -= self.due
+            self.due = self.dx
             out.append(self.travel)  # distance the layer has moved since it left the nozzle
         return out
