@@ -81,6 +81,45 @@ def test_grid_down_and_upsampling_of_a_uniform_field_is_exact(rng):
     assert not g.sample_numpy(q[:5], np.zeros(5, int))[1].any()
 
 
+def test_a_cell_of_one_solved_particle_does_not_drive_its_unsolved_neighbours(rng):
+    """faucet, n* = 250: an unsolved level-2 particle took the level-2 velocity of a cell whose
+    only solved level-2 particle was the one it overlapped; it followed it, and the pair pushed
+    each other to 43 m/s. sample_confident weighs a cell by its solved mass (full from
+    PASSIVE_MIN_SAMPLES particles on) and gives the rest to the all-level mean, then to the
+    particle's own velocity."""
+    import taichi as ti
+    from vipfluid.solver.pbf import PASSIVE_MIN_SAMPLES
+    from vipfluid.temporal.grids import CoarseGrid
+    g = CoarseGrid((0, 0, 0), (1, 1, 1), (4, 4, 4), 4)
+    n = 401
+    x = ti.Vector.field(3, ti.f32, n); v = ti.Vector.field(3, ti.f32, n)
+    m = ti.field(ti.f32, n); lv = ti.field(ti.i32, n); act = ti.field(ti.i32, n)
+    xs = np.full((n, 3), 0.375, np.float32)                     # all in one cell's centre
+    xs[1:] += (rng.random((n - 1, 3)) - 0.5).astype(np.float32) * 0.2
+    L = np.zeros(n, np.int32); L[0] = 2
+    vs = np.zeros((n, 3), np.float32); vs[0] = (0, 20.0, 0)      # one fast solved level-2 particle
+    x.from_numpy(xs); v.from_numpy(vs); lv.from_numpy(L)
+    m.from_numpy((2.0 ** L).astype(np.float32)); act.from_numpy(np.ones(n, np.int32))
+    g.splat(n, x, v, m, lv, act, 1)
+    q = np.array([[0.375, 0.375, 0.375]])
+    old, ok = g.sample_numpy(q, [2])
+    assert ok[0] == 1 and old[0, 1] == pytest.approx(20.0)      # the old upsample: that particle's velocity
+    V, beta = g.sample_confident_numpy(q, [2], PASSIVE_MIN_SAMPLES * 4.0)
+    assert beta[0] == pytest.approx(1.0)                        # the cell is full of level-0 mass
+    assert V[0, 1] == pytest.approx(20.0 / PASSIVE_MIN_SAMPLES + (1 - 1 / PASSIVE_MIN_SAMPLES) * 20.0 * 4 / (4 + 400), rel=1e-4)
+    assert V[0, 1] < 6.0
+    # alone in the grid: a quarter of the way to the grid's velocity, the rest its own
+    act.from_numpy(np.r_[1, np.zeros(n - 1, np.int32)].astype(np.int32))
+    g.splat(n, x, v, m, lv, act, 1)
+    V, beta = g.sample_confident_numpy(q, [2], PASSIVE_MIN_SAMPLES * 4.0)
+    assert beta[0] == pytest.approx(1 / PASSIVE_MIN_SAMPLES) and V[0, 1] == pytest.approx(20.0)
+    # a dense uniform field is taken whole, as by sample()
+    v.from_numpy(np.tile(np.float32([0.3, -1.7, 0.05]), (n, 1))); act.from_numpy(np.ones(n, np.int32))
+    g.splat(n, x, v, m, lv, act, 1)
+    V, beta = g.sample_confident_numpy(q, [0], PASSIVE_MIN_SAMPLES * 1.0)
+    assert beta[0] == pytest.approx(1.0) and V[0] == pytest.approx([0.3, -1.7, 0.05], rel=1e-5)
+
+
 def _grids(V):
     L, gz, gy, gx, _ = V.shape
     return {"V": V, "has": np.ones((L, gz, gy, gx), np.int32), "Vall": V.mean(0),
@@ -198,6 +237,10 @@ class _NoGrid:
     @ti.func
     def sample(self, x, level):
         return ti.Vector([0.0, 0.0, 0.0]), 0
+
+    @ti.func
+    def sample_confident(self, x, level, m_min):
+        return ti.Vector([0.0, 0.0, 0.0]), 0.0
 
 
 def test_unsolved_particles_take_the_reaction_of_their_solved_neighbours():

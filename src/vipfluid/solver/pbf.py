@@ -44,6 +44,9 @@ from .particles import COPY, IGNORE, KEEP, MASS, LevelTable, Particles
 RED_BLOCK = 1024
 MAX_SINKS = 32
 MAX_DISC = 8192
+# Alg. 3 l. 15: a grid cell's velocity counts fully for an unsolved particle once the cell holds this
+# many of its level's particle masses of solved particles (temporal/grids.py sample_confident)
+PASSIVE_MIN_SAMPLES = 4.0
 
 
 @dataclass
@@ -120,7 +123,7 @@ class PBFSolver:
         self.active = ti.field(ti.i32, c)
         self.active.fill(1)
         self.n_inactive = 0           # host count of inactive particles (0: plain PBF)
-        self.passive = None           # object with splat(n, ...) and a ti.func sample(x, level)
+        self.passive = None           # object with splat(n, ...) and a ti.func sample_confident(x, level, m_min)
         # h_i^a and h_i^-a of the pair support h_ij = h_i^(1-a) h_j^a (kernels.PAIR_EXP), per
         # particle after each sort: a pair needs two products, not a pow (benchmarks/NOTES.md §8)
         self.hq = ti.field(ti.f32, c)
@@ -586,13 +589,16 @@ class PBFSolver:
 
     @ti.kernel
     def _k_passive(self, n: ti.i32, dt: ti.f32, n_planes: ti.i32, n_boxes: ti.i32):
-        """Alg. 3 l. 15: an inactive particle takes the grid velocity at its position and level
-        (its own velocity, gravity included, where the grid has no data) and moves with it."""
+        """Alg. 3 l. 15: an inactive particle takes the grid velocity at its position and level and
+        moves with it; where the grid's cells hold less than PASSIVE_MIN_SAMPLES solved particles'
+        mass it keeps that share of its own velocity (gravity included)."""
         for i in range(n):
             if self.active[i] == 0:
-                v, ok = self.passive.sample(self.p.x[i], self.p.level[i])
-                if ok == 0:
-                    v = self.p.v[i]
+                # where the grid holds less than a few solved particles' mass the particle keeps
+                # part of its own (predicted) velocity: a one-particle cell is no flow average
+                vg, beta = self.passive.sample_confident(self.p.x[i], self.p.level[i],
+                                                         PASSIVE_MIN_SAMPLES * self.p.m[i])
+                v = beta * vg + (1.0 - beta) * self.p.v[i]
                 # plus the displacement its solved neighbours' constraints gave it this substep
                 corr = self.xp[i] - (self.p.x[i] + dt * self.p.v[i])
                 v += corr / dt

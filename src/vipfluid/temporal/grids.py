@@ -119,6 +119,55 @@ class CoarseGrid:
             ok = 1
         return out, ok
 
+    @ti.func
+    def sample_confident(self, x, l, m_min):
+        """Upsample for a particle that keeps its own velocity where the grid knows too little:
+        (V, beta) with V the trilinear mean of the corner cells weighted by w_c q_c, where
+        q_c = min(1, M_c / m_min) is how much of a flow average cell c's solved mass M_c makes,
+        and beta in [0, 1] the share of the grid in the particle's new velocity: Σ w_c q_c over
+        all solved mass, of which level l's mean takes its own Σ w_c q_c and the all-level mean
+        the rest (docs/decisions/temporal-substeps.md).
+        A cell holding one solved particle is that particle's velocity, not the flow's: an
+        unsolved neighbour that took it whole followed it, and the two pushed each other to
+        43 m/s (faucet, n* = 250)."""
+        u = (x - self._geo[0]) * self._geo[1] - 0.5
+        i0 = ti.Vector([0, 0, 0])
+        f = ti.Vector([0.0, 0.0, 0.0])
+        for k in ti.static(range(3)):
+            fl = ti.floor(u[k])
+            i0[k] = ti.cast(fl, ti.i32)
+            f[k] = ti.min(ti.max(u[k] - fl, 0.0), 1.0)
+        acc = ti.Vector([0.0, 0.0, 0.0])
+        bl = 0.0
+        acc_all = ti.Vector([0.0, 0.0, 0.0])
+        ba = 0.0
+        for dz, dy, dx in ti.static(ti.ndrange(2, 2, 2)):
+            cx = ti.min(ti.max(i0[0] + dx, 0), self._gx - 1)
+            cy = ti.min(ti.max(i0[1] + dy, 0), self._gy - 1)
+            cz = ti.min(ti.max(i0[2] + dz, 0), self._gz - 1)
+            w = (dx * f[0] + (1 - dx) * (1.0 - f[0])) * (dy * f[1] + (1 - dy) * (1.0 - f[1])) \
+                * (dz * f[2] + (1 - dz) * (1.0 - f[2]))
+            c = (cz * self._gy + cy) * self._gx + cx
+            if self.has[l, c] != 0:
+                q = w * ti.min(1.0, self.msum[l, c] / m_min)
+                acc += q * self.V[l, c]
+                bl += q
+            if self.has_all[c] != 0:
+                q = w * ti.min(1.0, self.mall[c] / m_min)
+                acc_all += q * self.Vall[c]
+                ba += q
+        # the share beta is the confidence of all the solved mass (the level's is part of it); of
+        # it, level l's own mean takes bl and the all-level mean the rest
+        beta = ti.max(ba, bl)
+        out = ti.Vector([0.0, 0.0, 0.0])
+        if beta > 1e-12:
+            if bl > 1e-12:
+                out += acc                       # bl * (acc / bl)
+            if beta > bl:
+                out += (beta - bl) * (acc_all / ba)
+            out /= beta
+        return out, beta
+
     @ti.kernel
     def _k_sample(self, n: ti.i32, x: ti.types.ndarray(), lv: ti.types.ndarray(), out: ti.types.ndarray(),
                   ok: ti.types.ndarray()):
@@ -138,6 +187,27 @@ class CoarseGrid:
         if len(x):
             self._k_sample(len(x), x, lv, out, ok)
         return out, ok
+
+    @ti.kernel
+    def _k_sample_confident(self, n: ti.i32, x: ti.types.ndarray(), lv: ti.types.ndarray(), mmin: ti.types.ndarray(),
+                            out: ti.types.ndarray(), beta: ti.types.ndarray()):
+        for i in range(n):
+            p = ti.Vector([x[i, 0], x[i, 1], x[i, 2]])
+            v, b = self.sample_confident(p, lv[i], mmin[i])
+            for k in ti.static(range(3)):
+                out[i, k] = v[k]
+            beta[i] = b
+
+    def sample_confident_numpy(self, x: np.ndarray, level: np.ndarray, m_min) -> tuple[np.ndarray, np.ndarray]:
+        """Host access to :meth:`sample_confident` (tests): V (n, 3) and beta (n,)."""
+        x = np.ascontiguousarray(x, np.float32).reshape(-1, 3)
+        lv = np.ascontiguousarray(level, np.int32).reshape(-1)
+        mm = np.ascontiguousarray(np.broadcast_to(np.asarray(m_min, np.float32), lv.shape))
+        out = np.zeros((len(x), 3), np.float32)
+        beta = np.zeros(len(x), np.float32)
+        if len(x):
+            self._k_sample_confident(len(x), x, lv, mm, out, beta)
+        return out, beta
 
     def numpy(self) -> dict[str, np.ndarray]:
         """V (L, gz, gy, gx, 3), has (L, gz, gy, gx), Vall, has_all, Ek (gz, gy, gx): z-major."""
