@@ -25,13 +25,15 @@ INT_MAX = 2147483647
 INT_MIN = -2147483648
 THICK_SCALE = 1.0e6           # fixed-point thickness: micrometres (overflow only beyond 2 km)
 MAX_BOXES = 64                # environment boxes (fixed, so that all renderers share kernels)
+WET_RATIO = 1.5               # splats less than 1.5 r behind a container wall are drawn at the wall
 
 MODE_IDS = {"shaded": 0, "depth": 1, "normal": 2, "thickness": 3, "level": 4, "scalar": 5}
 FILTER_IDS = {"narrow_range": 0, "bilateral": 1, "none": 2}
 
 # Rows of the environment parameter field ``envp`` (vec3 each).
 ENV_FLOOR0, ENV_FLOOR1, ENV_BOX, ENV_HORIZON, ENV_ZENITH, ENV_LIGHT, ENV_FLOOR, ENV_MISC = range(8)
-ENV_ROWS = 8
+ENV_CONT_LO, ENV_CONT_HI = 8, 9       # container box corners (world); ENV_MISC[2] = 1 if there is one
+ENV_ROWS = 10
 # Rows of the shading parameter field ``shadep`` (vec3 each).
 SH_ABSORB, SH_WATER, SH_OPTICS, SH_SPEC, SH_LEVEL = range(5)
 SH_ROWS = 5
@@ -171,6 +173,26 @@ def _splat_ray(aniso: ti.template(), M: ti.math.mat3, D: ti.math.vec3) -> ti.mat
     return out
 
 
+@ti.func
+def _clip_hit(h: ti.math.vec3, clip: ti.math.vec3, wet: ti.f32) -> ti.math.vec3:
+    """A hit (hit, t_near, t_far) clipped to the container's [entry, exit] = clip[0], clip[1]
+    along the ray: the liquid ends at the tank's walls, drawn or not. A near side less than ``wet``
+    (m) behind the wall the ray entered through (clip[2]: distance from that wall per unit eye
+    depth) is moved onto the wall: liquid that close to a wall wets it, and the gaps between the
+    splats of the layer along the glass are filled. No container: clip = (0, FAR, 0), h unchanged."""
+    out = h
+    t0 = ti.max(h[1], clip[0])
+    t1 = ti.min(h[2], clip[1])
+    if clip[2] > 0.0 and (t0 - clip[0]) * clip[2] < wet:
+        t0 = clip[0]
+    if h[0] > 0.5:
+        if t0 < t1:
+            out = ti.math.vec3(1.0, t0, t1)
+        else:
+            out = ti.math.vec3(0.0, 0.0, 0.0)
+    return out
+
+
 # ----------------------------------------------------------------------------------------------
 # particle upload (numpy -> fixed-capacity fields; ndarray args compile once per dtype)
 @ti.kernel
@@ -268,14 +290,39 @@ def _trace_env(envp: ti.template(), boxes: ti.template(), o: ti.math.vec3, d: ti
 
 @ti.kernel
 def _kernel_environment(cam: ti.template(), envp: ti.template(), boxes: ti.template(),
-                        env_depth_out: ti.template(), env_color_out: ti.template()):
-    """Per pixel: eye depth and colour of the environment (primary rays, t = eye depth)."""
+                        env_depth_out: ti.template(), env_color_out: ti.template(), clip_out: ti.template()):
+    """Per pixel: eye depth and colour of the environment (primary rays, t = eye depth), and the
+    eye depths (entry, exit) of the ray in the container box (ENV_CONT_*; (0, FAR) without one,
+    (FAR, FAR) for a ray that misses it) and the entry wall's distance per unit eye depth."""
     near = cam[5][2]
+    has = envp[ENV_MISC][2]
+    lo = envp[ENV_CONT_LO]
+    hi = envp[ENV_CONT_HI]
     for py, px in env_depth_out:
         d = _to_world_dir(cam, _ray(cam, px + 0.5, py + 0.5))
         h = _trace_env(envp, boxes, cam[0], d, near)
         env_depth_out[py, px] = h.w
         env_color_out[py, px] = h.xyz
+        clip = ti.math.vec3(0.0, FAR, 0.0)
+        if has > 0.5:
+            o = cam[0]
+            t0 = 0.0
+            t1 = FAR
+            kw = 0.0                    # |d . wall normal| of the wall the ray enters through
+            for k in ti.static(range(3)):
+                if ti.abs(d[k]) > 1e-12:
+                    ta = (lo[k] - o[k]) / d[k]
+                    tb = (hi[k] - o[k]) / d[k]
+                    if ti.min(ta, tb) > t0:
+                        t0 = ti.min(ta, tb)
+                        kw = ti.abs(d[k])
+                    t1 = ti.min(t1, ti.max(ta, tb))
+                elif o[k] < lo[k] or o[k] > hi[k]:
+                    t1 = -1.0
+            clip = ti.math.vec3(t0, t1, kw)
+            if t1 <= t0:
+                clip = ti.math.vec3(FAR, FAR, 0.0)
+        clip_out[py, px] = clip
 
 
 # ----------------------------------------------------------------------------------------------
@@ -291,15 +338,19 @@ def _kernel_clear(depth_bits_out: ti.template(), id_out: ti.template(), thick_ou
 @ti.kernel
 def _kernel_splat_depth(n: ti.i32, aniso: ti.template(), cam: ti.template(), x_in: ti.template(),
                         r_in: ti.template(), ell_M: ti.template(), ell_S: ti.template(),
-                        env_depth_in: ti.template(), depth_bits_out: ti.template()):
+                        env_depth_in: ti.template(), clip_in: ti.template(), depth_bits_out: ti.template()):
     """Depth pass: nearest sphere (or, ``aniso``, ellipsoid: ``ell_M``, ``ell_S`` per particle in
-    world space, see :func:`_splat_setup`) hit per pixel, depth-tested against the environment."""
+    world space, see :func:`_splat_setup`) hit per pixel, clipped to the container (``clip_in``:
+    the ray's (entry, exit) eye depth, see :func:`_kernel_environment`) and depth-tested against
+    the environment."""
     for i in range(n):
         ok, cc, rr, M, bb = _splat_setup(aniso, cam, x_in, r_in, ell_M, ell_S, i)
+        wet = WET_RATIO * r_in[i]
         if ok == 1:
             for py in range(bb[2], bb[3]):
                 for px in range(bb[0], bb[1]):
-                    h = _sphere_hit(cc, rr, _splat_ray(aniso, M, _ray(cam, px + 0.5, py + 0.5)))
+                    h = _clip_hit(_sphere_hit(cc, rr, _splat_ray(aniso, M, _ray(cam, px + 0.5, py + 0.5))),
+                                  clip_in[py, px], wet)
                     if h[0] > 0.5 and h[1] < env_depth_in[py, px]:
                         ti.atomic_min(depth_bits_out[py, px], ti.bit_cast(h[1], ti.i32))
 
@@ -307,15 +358,17 @@ def _kernel_splat_depth(n: ti.i32, aniso: ti.template(), cam: ti.template(), x_i
 @ti.kernel
 def _kernel_resolve_id(n: ti.i32, aniso: ti.template(), cam: ti.template(), x_in: ti.template(),
                        r_in: ti.template(), ell_M: ti.template(), ell_S: ti.template(),
-                       depth_bits_in: ti.template(), id_out: ti.template()):
+                       clip_in: ti.template(), depth_bits_in: ti.template(), id_out: ti.template()):
     """Second pass: the lowest index whose sphere depth equals the buffer's (relative 1e-6, a few
     ulps, in case the two kernels round differently) owns the pixel. Deterministic."""
     for i in range(n):
         ok, cc, rr, M, bb = _splat_setup(aniso, cam, x_in, r_in, ell_M, ell_S, i)
+        wet = WET_RATIO * r_in[i]
         if ok == 1:
             for py in range(bb[2], bb[3]):
                 for px in range(bb[0], bb[1]):
-                    h = _sphere_hit(cc, rr, _splat_ray(aniso, M, _ray(cam, px + 0.5, py + 0.5)))
+                    h = _clip_hit(_sphere_hit(cc, rr, _splat_ray(aniso, M, _ray(cam, px + 0.5, py + 0.5))),
+                                  clip_in[py, px], wet)
                     if h[0] > 0.5:
                         z = ti.bit_cast(depth_bits_in[py, px], ti.f32)
                         if ti.abs(h[1] - z) <= 1e-6 * z:
@@ -325,17 +378,17 @@ def _kernel_resolve_id(n: ti.i32, aniso: ti.template(), cam: ti.template(), x_in
 @ti.kernel
 def _kernel_splat_thickness(n: ti.i32, aniso: ti.template(), cam: ti.template(), x_in: ti.template(),
                             r_in: ti.template(), ell_M: ti.template(), ell_S: ti.template(),
-                            env_depth_in: ti.template(), thick_out: ti.template()):
+                            env_depth_in: ti.template(), clip_in: ti.template(), thick_out: ti.template()):
     """Thickness pass: sum of chord lengths (t_far - t_near) |D| of all spheres (ellipsoids) along
-    the pixel ray, each chord clipped at the environment surface (fluid behind a box does not
-    count)."""
+    the pixel ray, each chord clipped to the container and at the environment surface (fluid
+    behind a box does not count)."""
     for i in range(n):
         ok, cc, rr, M, bb = _splat_setup(aniso, cam, x_in, r_in, ell_M, ell_S, i)
         if ok == 1:
             for py in range(bb[2], bb[3]):
                 for px in range(bb[0], bb[1]):
                     D = _ray(cam, px + 0.5, py + 0.5)
-                    h = _sphere_hit(cc, rr, _splat_ray(aniso, M, D))
+                    h = _clip_hit(_sphere_hit(cc, rr, _splat_ray(aniso, M, D)), clip_in[py, px], 0.0)
                     if h[0] > 0.5:
                         t1 = ti.min(h[2], env_depth_in[py, px])
                         if t1 > h[1]:
@@ -377,10 +430,17 @@ def _sample_depth(depth_in: ti.template(), x: ti.i32, y: ti.i32, w: ti.i32, h: t
     return z
 
 
+@ti.func
+def _on_wall(z0: ti.f32, clip: ti.math.vec3) -> ti.i32:
+    """The unfiltered depth lies on the container wall the ray entered through (clipped or
+    wetted, see :func:`_clip_hit`): the surface there is the wall, flat, and is not filtered."""
+    return clip[2] > 0.0 and z0 <= clip[0] * (1.0 + 1e-6)
+
+
 @ti.kernel
 def _kernel_filter_depth(kind: ti.i32, axis: ti.i32, radius_ratio: ti.f32, max_px: ti.i32,
                          nr_threshold_ratio: ti.f32, nr_clamp_ratio: ti.f32, bil_range_ratio: ti.f32,
-                         cam: ti.template(), r_in: ti.template(), id_in: ti.template(),
+                         cam: ti.template(), r_in: ti.template(), id_in: ti.template(), clip_in: ti.template(),
                          depth_raw_in: ti.template(), depth_in: ti.template(), depth_out: ti.template()):
     """One 1D pass of the depth filter. The half-width in pixels is the projected world size
     R = radius_ratio * r * f / z (r of the particle seen at the pixel, capped at max_px), so
@@ -404,7 +464,7 @@ def _kernel_filter_depth(kind: ti.i32, axis: ti.i32, radius_ratio: ti.f32, max_p
         z = depth_in[py, px]
         out = z
         pid = id_in[py, px]
-        if z < FAR_T and pid >= 0:
+        if z < FAR_T and pid >= 0 and not _on_wall(depth_raw_in[py, px], clip_in[py, px]):
             r = r_in[pid]
             R = ti.min(ti.cast(max_px, ti.f32), radius_ratio * r * f / z)
             s = ti.cast(R, ti.i32)
@@ -462,8 +522,8 @@ def _kernel_filter_depth(kind: ti.i32, axis: ti.i32, radius_ratio: ti.f32, max_p
 @ti.kernel
 def _kernel_filter_depth_2d(radius_ratio: ti.f32, max_px: ti.i32, nr_threshold_ratio: ti.f32,
                             nr_clamp_ratio: ti.f32, cam: ti.template(), r_in: ti.template(),
-                            id_in: ti.template(), depth_raw_in: ti.template(), depth_in: ti.template(),
-                            depth_out: ti.template()):
+                            id_in: ti.template(), clip_in: ti.template(), depth_raw_in: ti.template(),
+                            depth_in: ti.template(), depth_out: ti.template()):
     """Small final 2D narrow-range pass (Truong & Yuksel 2018 filter it in 2D; the separable 1D
     passes leave streaks along the last pass's axis at silhouettes, which this removes). Same
     rules as the 1D pass over mirrored pairs (p + o, p - o) of the half window, with the fixed
@@ -476,7 +536,7 @@ def _kernel_filter_depth_2d(radius_ratio: ti.f32, max_px: ti.i32, nr_threshold_r
         z = depth_in[py, px]
         out = z
         pid = id_in[py, px]
-        if z < FAR_T and pid >= 0:
+        if z < FAR_T and pid >= 0 and not _on_wall(depth_raw_in[py, px], clip_in[py, px]):
             r = r_in[pid]
             R = ti.min(ti.cast(max_px, ti.f32), radius_ratio * r * f / z)
             s = ti.cast(R, ti.i32)

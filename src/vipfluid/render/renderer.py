@@ -84,6 +84,7 @@ class _PixelBuffers:
         self.stats = ti.field(i32, shape=8)
         self.env_depth = ti.field(f32, shape=(H, W))
         self.env_color = ti.Vector.field(3, f32, shape=(H, W))
+        self.clip = ti.Vector.field(3, f32, shape=(H, W))      # container (entry, exit, wall factor)
         self.depth_bits = ti.field(i32, shape=(H, W))
         self.id_min = ti.field(i32, shape=(H, W))
         self.thick_fixed = ti.field(i32, shape=(H, W))
@@ -194,7 +195,9 @@ class Renderer:
         envp[K.ENV_ZENITH] = env.sky_zenith
         envp[K.ENV_LIGHT] = L
         envp[K.ENV_FLOOR] = (env.floor_y or 0.0, 0.0 if env.floor_y is None else 1.0, env.checker_size)
-        envp[K.ENV_MISC] = (env.fog_distance, len(env.boxes), 0.0)
+        envp[K.ENV_MISC] = (env.fog_distance, len(env.boxes), 0.0 if env.container is None else 1.0)
+        if env.container is not None:
+            envp[K.ENV_CONT_LO], envp[K.ENV_CONT_HI] = env.container
         b.envp.from_numpy(envp)
         boxes = np.zeros((K.MAX_BOXES, 2, 3), np.float32)
         for k, (lo, hi) in enumerate(env.boxes):
@@ -333,7 +336,8 @@ class Renderer:
         xn = x.to_numpy()[:n] if _is_field(x) else np.asarray(x, np.float32).reshape(-1, 3)[:n]
         rn = rf.to_numpy()[:n]
         a = self._aniso
-        a.compute(xn, rn, s.aniso_support_ratio, s.aniso_max_ratio, s.aniso_min_neighbors, s.aniso_smoothing)
+        a.compute(xn, rn, s.aniso_support_ratio, s.aniso_max_ratio, s.aniso_min_neighbors, s.aniso_smoothing,
+                  s.aniso_centres, s.aniso_axes, self.environment.container)
         return (True, a.centre, a.M, a.S)
 
     def ellipsoids(self) -> dict | None:
@@ -368,7 +372,7 @@ class Renderer:
         # into these buffers); a static camera draws it once
         key = (id(self), uni.tobytes())
         if b.env_key != key:
-            K._kernel_environment(b.cam, b.envp, b.boxes, b.env_depth, b.env_color)
+            K._kernel_environment(b.cam, b.envp, b.boxes, b.env_depth, b.env_color, b.clip)
             b.env_key = key
         self._sync()
         T["environment"] += self._ms(t0)
@@ -376,14 +380,14 @@ class Renderer:
         t0 = time.perf_counter()
         K._kernel_clear(b.depth_bits, b.id_min, b.thick_fixed)
         aniso, xc, eM, eS = ell
-        K._kernel_splat_depth(n, aniso, b.cam, xc, rf, eM, eS, b.env_depth, b.depth_bits)
-        K._kernel_resolve_id(n, aniso, b.cam, xc, rf, eM, eS, b.depth_bits, b.id_min)
+        K._kernel_splat_depth(n, aniso, b.cam, xc, rf, eM, eS, b.env_depth, b.clip, b.depth_bits)
+        K._kernel_resolve_id(n, aniso, b.cam, xc, rf, eM, eS, b.clip, b.depth_bits, b.id_min)
         self._sync()
         T["depth"] += self._ms(t0)
 
         t0 = time.perf_counter()
         if not s.gbuffer_only:
-            K._kernel_splat_thickness(n, aniso, b.cam, xc, rf, eM, eS, b.env_depth, b.thick_fixed)
+            K._kernel_splat_thickness(n, aniso, b.cam, xc, rf, eM, eS, b.env_depth, b.clip, b.thick_fixed)
         K._kernel_resolve(b.depth_bits, b.id_min, b.thick_fixed,
                           g.depth_raw, g.particle_id, b.thick_raw)
         if s.gbuffer_only:
@@ -457,12 +461,12 @@ class Renderer:
             dst = g.depth if (len(passes) - 1 - j) % 2 == 0 else b.tmp
             if axis == 2:
                 K._kernel_filter_depth_2d(s.filter_radius_ratio, s.filter_2d_px, s.nr_threshold_ratio,
-                                          s.nr_clamp_ratio, b.cam, rf, g.particle_id, g.depth_raw,
+                                          s.nr_clamp_ratio, b.cam, rf, g.particle_id, b.clip, g.depth_raw,
                                           src, dst)
             else:
                 K._kernel_filter_depth(kind, axis, s.filter_radius_ratio, s.max_filter_px,
                                        s.nr_threshold_ratio, s.nr_clamp_ratio, s.bilateral_range_ratio,
-                                       b.cam, rf, g.particle_id, g.depth_raw, src, dst)
+                                       b.cam, rf, g.particle_id, b.clip, g.depth_raw, src, dst)
             src = dst
 
     def _stats_pass(self, n, sf) -> int:

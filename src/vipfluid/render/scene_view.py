@@ -31,20 +31,26 @@ def tank_walls(scene, thickness: float = 0.02, height: float | None = None) -> l
     return walls
 
 
-def environment_for(scene, walls: bool = True) -> Environment:
+def environment_for(scene, walls: bool = True, container: bool = False) -> Environment:
+    """The scene's floor, colliders and (``walls``) tank walls; ``container``: the domain as the
+    liquid's container (splats clipped to it, its faces solid for the anisotropy)."""
     boxes = [(tuple(c.min), tuple(c.max)) for c in scene.colliders if c.type == "box"]
     if walls:
         h = min(scene.domain.max[1] - scene.domain.min[1], 0.6 * (scene.domain.max[1] - scene.domain.min[1]) + 0.3)
         boxes += tank_walls(scene, height=h)
-    return Environment(floor_y=scene.domain.min[1], boxes=boxes)
+    return Environment(floor_y=scene.domain.min[1], boxes=boxes,
+                       container=(tuple(scene.domain.min), tuple(scene.domain.max)) if container else None)
 
 
 def renderer_for(scene, mode: str = "shaded", stereo: bool = False, width: int = 640, height: int = 360,
-                 n_levels: int = 4, share_buffers: bool = True, **settings):
-    """A :class:`Renderer` looking at ``scene`` through its camera."""
+                 n_levels: int = 4, share_buffers: bool = True, container: bool | None = None, **settings):
+    """A :class:`Renderer` looking at ``scene`` through its camera. ``container``: clip the liquid
+    to the scene's domain (default: on the anisotropic path only, so that the isotropic path and
+    the saliency G-buffer, which the simulation reads, stay as they were)."""
     from .renderer import Renderer
     rs = RenderSettings(mode=mode, stereo=stereo, n_levels=n_levels, **settings)
-    return Renderer(camera_for(scene, width, height), rs, environment_for(scene), share_buffers=share_buffers)
+    env = environment_for(scene, container=rs.anisotropic if container is None else container)
+    return Renderer(camera_for(scene, width, height), rs, env, share_buffers=share_buffers)
 
 
 def render_state(renderer, state: dict, gaze=None):

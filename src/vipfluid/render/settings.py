@@ -31,18 +31,27 @@ class Environment(BaseModel):
     sky_zenith: Vec3 = (0.25, 0.45, 0.80)
     light_dir: Vec3 = (0.4, 1.0, 0.3)     # towards the light (normalised in the renderer)
     fog_distance: float = Field(30.0, gt=0.0)  # floor fades to the horizon colour (anti-aliasing)
+    # the liquid's container (a scene's domain), drawn or not: splats are clipped to it, so liquid
+    # resting against a wall ends at the wall, and the anisotropy treats its faces as solid
+    container: Box | None = None
 
     @field_validator("boxes")
     @classmethod
     def _order_corners(cls, v: list[Box]) -> list[Box]:
-        out = []
-        for k, (a, b) in enumerate(v):
-            lo = tuple(min(p, q) for p, q in zip(a, b))
-            hi = tuple(max(p, q) for p, q in zip(a, b))
-            if any(h - l <= 0 for l, h in zip(lo, hi)):
-                raise ValueError(f"boxes[{k}]: zero extent along an axis ({a}, {b})")
-            out.append((lo, hi))
-        return out
+        return [_ordered_box(a, b, f"boxes[{k}]") for k, (a, b) in enumerate(v)]
+
+    @field_validator("container")
+    @classmethod
+    def _order_container(cls, v: Box | None) -> Box | None:
+        return None if v is None else _ordered_box(v[0], v[1], "container")
+
+
+def _ordered_box(a: Vec3, b: Vec3, what: str) -> Box:
+    lo = tuple(min(p, q) for p, q in zip(a, b))
+    hi = tuple(max(p, q) for p, q in zip(a, b))
+    if any(h - l <= 0 for l, h in zip(lo, hi)):
+        raise ValueError(f"{what}: zero extent along an axis ({a}, {b})")
+    return (lo, hi)
 
 
 class RenderSettings(BaseModel):
@@ -75,7 +84,14 @@ class RenderSettings(BaseModel):
     aniso_support_ratio: float = Field(6.0, gt=0.0, le=16.0)   # neighbourhood h = ratio * r (own level)
     aniso_max_ratio: float = Field(4.0, ge=1.0, le=16.0)       # k_r: largest / smallest axis (variance)
     aniso_min_neighbors: int = Field(12, ge=0, le=1000)        # fewer neighbours: a sphere (spray)
-    aniso_smoothing: float = Field(0.9, ge=0.0, le=1.0)        # lambda: centre -> neighbour mean
+    aniso_smoothing: float = Field(0.9, ge=0.0, le=1.0)        # lambda: how far centres move (see aniso_centres)
+    # "surface": exposed surface particles move along their normal towards their exposed neighbours'
+    # mean height (the outer layer stays where it is); "laplacian": Yu & Turk's x + lambda (mean - x),
+    # which pulls the outer layer in by ~1 r; "none": the particle positions
+    aniso_centres: Literal["surface", "laplacian", "none"] = "surface"
+    # "surface": smallest semi-axis r, the others r sqrt(s_k / s_min) (a flat layer's top stays at
+    # x + r, half the spacing); "volume": Yu & Turk's r s_k / cbrt(s1 s2 s3) (the sphere's volume)
+    aniso_axes: Literal["surface", "volume"] = "surface"
 
     # diffuse particles (spray, foam, bubbles; Ihmsen et al. 2012), drawn white in shaded mode
     diffuse_radius_ratio: float = Field(0.35, gt=0.0, le=4.0)  # splat radius in fluid r
