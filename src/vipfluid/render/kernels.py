@@ -431,6 +431,21 @@ def _sample_depth(depth_in: ti.template(), x: ti.i32, y: ti.i32, w: ti.i32, h: t
 
 
 @ti.func
+def _sample_occ(depth_in: ti.template(), env_in: ti.template(), occl: ti.i32, x: ti.i32, y: ti.i32,
+                w: ti.i32, h: ti.i32, lo: ti.f32, hi: ti.f32) -> ti.f32:
+    """:func:`_sample_depth`, but with ``occl`` a pixel without fluid whose environment surface
+    lies in front of the range's far end ``hi`` (a wall hiding the liquid, or the wall the liquid
+    rests against) returns a depth below ``lo``, so the narrow-range filter drops it (and its
+    mirror) instead of clamping it to z + mu as background: the liquid goes on to the wall, its
+    edge there is no silhouette to round off."""
+    z = _sample_depth(depth_in, x, y, w, h)
+    if occl == 1 and z >= FAR_T and 0 <= x < w and 0 <= y < h:
+        if env_in[y, x] < hi:
+            z = lo - 1.0
+    return z
+
+
+@ti.func
 def _on_wall(z0: ti.f32, clip: ti.math.vec3) -> ti.i32:
     """The unfiltered depth lies on the container wall the ray entered through (clipped or
     wetted, see :func:`_clip_hit`): the surface there is the wall, flat, and is not filtered."""
@@ -440,8 +455,9 @@ def _on_wall(z0: ti.f32, clip: ti.math.vec3) -> ti.i32:
 @ti.kernel
 def _kernel_filter_depth(kind: ti.i32, axis: ti.i32, radius_ratio: ti.f32, max_px: ti.i32,
                          nr_threshold_ratio: ti.f32, nr_clamp_ratio: ti.f32, bil_range_ratio: ti.f32,
-                         cam: ti.template(), r_in: ti.template(), id_in: ti.template(), clip_in: ti.template(),
-                         depth_raw_in: ti.template(), depth_in: ti.template(), depth_out: ti.template()):
+                         occl: ti.i32, cam: ti.template(), r_in: ti.template(), id_in: ti.template(),
+                         clip_in: ti.template(), env_in: ti.template(), depth_raw_in: ti.template(),
+                         depth_in: ti.template(), depth_out: ti.template()):
     """One 1D pass of the depth filter. The half-width in pixels is the projected world size
     R = radius_ratio * r * f / z (r of the particle seen at the pixel, capped at max_px), so
     particles of any size are smoothed over the same number of their own radii; weights _taper.
@@ -485,8 +501,8 @@ def _kernel_filter_depth(kind: ti.i32, axis: ti.i32, radius_ratio: ti.f32, max_p
                     hi_b = hi_a
                     for k in range(1, s + 1):
                         wk = _taper(k * k * inv_r2)
-                        za = _sample_depth(depth_in, px + k * dx, py + k * dy, w, h)
-                        zb = _sample_depth(depth_in, px - k * dx, py - k * dy, w, h)
+                        za = _sample_occ(depth_in, env_in, occl, px + k * dx, py + k * dy, w, h, lo_a, hi_a)
+                        zb = _sample_occ(depth_in, env_in, occl, px - k * dx, py - k * dy, w, h, lo_b, hi_b)
                         ok = 1
                         if za < lo_a:
                             ok = 0
@@ -521,9 +537,9 @@ def _kernel_filter_depth(kind: ti.i32, axis: ti.i32, radius_ratio: ti.f32, max_p
 
 @ti.kernel
 def _kernel_filter_depth_2d(radius_ratio: ti.f32, max_px: ti.i32, nr_threshold_ratio: ti.f32,
-                            nr_clamp_ratio: ti.f32, cam: ti.template(), r_in: ti.template(),
-                            id_in: ti.template(), clip_in: ti.template(), depth_raw_in: ti.template(),
-                            depth_in: ti.template(), depth_out: ti.template()):
+                            nr_clamp_ratio: ti.f32, occl: ti.i32, cam: ti.template(), r_in: ti.template(),
+                            id_in: ti.template(), clip_in: ti.template(), env_in: ti.template(),
+                            depth_raw_in: ti.template(), depth_in: ti.template(), depth_out: ti.template()):
     """Small final 2D narrow-range pass (Truong & Yuksel 2018 filter it in 2D; the separable 1D
     passes leave streaks along the last pass's axis at silhouettes, which this removes). Same
     rules as the 1D pass over mirrored pairs (p + o, p - o) of the half window, with the fixed
@@ -554,8 +570,8 @@ def _kernel_filter_depth_2d(radius_ratio: ti.f32, max_px: ti.i32, nr_threshold_r
                             q = (ox * ox + oy * oy) * inv_r2
                             if q < 1.0:
                                 wk = _taper(q)
-                                za = _sample_depth(depth_in, px + ox, py + oy, w, h)
-                                zb = _sample_depth(depth_in, px - ox, py - oy, w, h)
+                                za = _sample_occ(depth_in, env_in, occl, px + ox, py + oy, w, h, lo, hi)
+                                zb = _sample_occ(depth_in, env_in, occl, px - ox, py - oy, w, h, lo, hi)
                                 if za >= lo and zb >= lo:     # else: occluder, drop the pair
                                     acc += wk * (ti.select(za > hi, zc, za) + ti.select(zb > hi, zc, zb))
                                     wsum += 2.0 * wk

@@ -461,12 +461,13 @@ class Renderer:
             dst = g.depth if (len(passes) - 1 - j) % 2 == 0 else b.tmp
             if axis == 2:
                 K._kernel_filter_depth_2d(s.filter_radius_ratio, s.filter_2d_px, s.nr_threshold_ratio,
-                                          s.nr_clamp_ratio, b.cam, rf, g.particle_id, b.clip, g.depth_raw,
-                                          src, dst)
+                                          s.nr_clamp_ratio, int(s.filter_occluders), b.cam, rf, g.particle_id,
+                                          b.clip, b.env_depth, g.depth_raw, src, dst)
             else:
                 K._kernel_filter_depth(kind, axis, s.filter_radius_ratio, s.max_filter_px,
                                        s.nr_threshold_ratio, s.nr_clamp_ratio, s.bilateral_range_ratio,
-                                       b.cam, rf, g.particle_id, b.clip, g.depth_raw, src, dst)
+                                       int(s.filter_occluders), b.cam, rf, g.particle_id, b.clip, b.env_depth,
+                                       g.depth_raw, src, dst)
             src = dst
 
     def _stats_pass(self, n, sf) -> int:

@@ -46,8 +46,11 @@ def renderer_for(scene, mode: str = "shaded", stereo: bool = False, width: int =
                  n_levels: int = 4, share_buffers: bool = True, container: bool | None = None, **settings):
     """A :class:`Renderer` looking at ``scene`` through its camera. ``container``: clip the liquid
     to the scene's domain (default: on the anisotropic path only, so that the isotropic path and
-    the saliency G-buffer, which the simulation reads, stay as they were)."""
+    the saliency G-buffer, which the simulation reads, stay as they were); the anisotropic path
+    also treats walls in front of the liquid as occluders in the filter (``filter_occluders``)."""
     from .renderer import Renderer
+    if settings.get("anisotropic") and container is not False:
+        settings.setdefault("filter_occluders", True)
     rs = RenderSettings(mode=mode, stereo=stereo, n_levels=n_levels, **settings)
     env = environment_for(scene, container=rs.anisotropic if container is None else container)
     return Renderer(camera_for(scene, width, height), rs, env, share_buffers=share_buffers)

@@ -78,6 +78,11 @@ class RenderSettings(BaseModel):
     nr_clamp_ratio: float = Field(1.0, ge=0.0)           # far samples clamped to z + ratio * r
     bilateral_range_ratio: float = Field(2.0, gt=0.0)    # bilateral sigma_z = ratio * r
     thickness_blur_ratio: float = Field(2.0, ge=0.0, le=20.0)  # 0: no thickness blur
+    # narrow range: a pixel without fluid whose environment surface is not far behind the liquid
+    # (a wall hiding it, or the wall it rests against) is dropped rather than clamped to z + mu as
+    # background, so the liquid's edge at a wall is not rounded off. scene_view.renderer_for turns it on with
+    # the anisotropic path.
+    filter_occluders: bool = False
 
     # anisotropic splats (Yu & Turk 2013): ellipsoids from each particle's neighbour covariance
     anisotropic: bool = False                            # False: spheres of radius r (the isotropic path)
