@@ -4,14 +4,17 @@
         [--parts pool,mesh,timing,figure] [--out benchmarks/results/render_quality.json]
         [--figure docs/img/render-old-vs-new.jpg] [--cache runs/render_quality]
 
-1. pool: a resting pool (hires, settled --pool-seconds), rendered isotropic and anisotropic at
-   960x540: the share of the liquid's top-surface pixels whose world normal is within 3 deg of
-   straight up, and the mean absolute per-pixel change of the shaded image (0..255) from one frame
-   to the next.
+1. pool: a resting pool (hires, settled --pool-seconds, at each --pool-n-star), rendered isotropic
+   and anisotropic at 960x540: the share of the liquid's top-surface pixels whose world normal is
+   within 3 deg of straight up (the band less than 3 r below the nominal rest height, and that band
+   away from the walls and the open front by 3 r and 5 r), and the mean absolute per-pixel change of
+   the shaded image (0..255) from one frame to the next.
 2. mesh: for frames 50/100/150 of each scene (hires), the SSF depth buffer against the depth of the
    splashsurf mesh of the same particles, rasterised here at the same camera (ray-triangle per pixel
-   in a Taichi kernel, depth-tested against the same environment): median and 90th percentile of
-   |difference| / r over pixels both cover, and each one's coverage of the other's pixels.
+   in a Taichi kernel, depth-tested against the same environment and clipped to the scene's domain:
+   the liquid ends at the tank's walls): median and 90th percentile of |difference| / r over pixels
+   both cover, and each one's coverage of the other's pixels; also the share of pixels where the
+   mesh ends at a wall and the median over the others.
 3. timing: ms per pass of today's shaded path (spheres, no diffuse) and of the new one (anisotropic
    + diffuse particles, with the diffuse step itself) at 960x540 and at the --hmd resolution
    (1440x1600 per eye, stereo), on single-dam frame 100 (hires).
@@ -98,6 +101,9 @@ def world_normals(ren) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return g["mask"], nw, p
 
 
+POOL_REST_Y, POOL_MAX = 0.15, (1.0, 0.6)
+
+
 def pool(n_star: int, seconds: float, cache: Path) -> dict:
     from vipfluid import Simulation
     sc = pool_scene()
@@ -114,18 +120,32 @@ def pool(n_star: int, seconds: float, cache: Path) -> dict:
         b, r = sim.state()["x"], sim.state()["r"]
         cache.mkdir(parents=True, exist_ok=True)
         np.savez_compressed(path, a=a, b=b, r=r)
-    res = {"particles": int(len(a)), "r": float(r.min()), "settled_s": seconds, "resolution": "960x540"}
+    r0 = float(r.min())
+    res = {"n_star": n_star, "particles": int(len(a)), "r": r0, "settled_s": seconds, "resolution": "960x540",
+           "top_layer_y_r": float(np.median(a[a[:, 1] > a[:, 1].max() - 2.2 * r0, 1]) / r0)}
     for name, ren in zip(("isotropic", "anisotropic"), renderers(sc, 960, 540)):
         img0 = ren.render(a, r).astype(np.int16)
         mask, nw, p = world_normals(ren)
-        top = p[..., 1] > 0.15 - 3.0 * r.min()      # the pool's top surface (not the meniscus at the walls)
+        # as defined first: less than 3 r below the block's nominal rest height. The settled pool's
+        # surface is ~1 r lower (compression), so with the surface drawn where it is this band
+        # also takes in ~2 r of the open front face (seen head-on) and the menisci at the walls.
+        top = p[..., 1] > POOL_REST_Y - 3.0 * r0
         sel = mask & top
-        ang = np.degrees(np.arccos(np.clip(nw[..., 1][sel], -1, 1)))
+        ang = np.degrees(np.arccos(np.clip(nw[..., 1], -1, 1)))
         img1 = ren.render(b, r).astype(np.int16)
-        res[name] = {"surface_px": int(sel.sum()), "within_3deg": float(np.mean(ang < UP_TOL_DEG)),
-                     "median_deg": float(np.median(ang)), "p95_deg": float(np.percentile(ang, 95)),
-                     "flicker_mean_abs": float(np.abs(img1 - img0).mean()),
-                     "flicker_mean_abs_liquid": float(np.abs(img1 - img0)[mask].mean())}
+        row = {"surface_px": int(sel.sum()), "within_3deg": float(np.mean(ang[sel] < UP_TOL_DEG)),
+               "median_deg": float(np.median(ang[sel])), "p95_deg": float(np.percentile(ang[sel], 95)),
+               "surface_y_r": float(np.median(p[..., 1][sel]) / r0),
+               "flicker_mean_abs": float(np.abs(img1 - img0).mean()),
+               "flicker_mean_abs_liquid": float(np.abs(img1 - img0)[mask].mean())}
+        # the top face away from its edges: the same band, and the footprint inset by m from the
+        # walls and the open front (excludes the front face and the menisci, as intended)
+        for m in (3, 5):
+            mm = sel & (p[..., 0] > m * r0) & (p[..., 0] < POOL_MAX[0] - m * r0) & (p[..., 2] > m * r0) \
+                & (p[..., 2] < POOL_MAX[1] - m * r0)
+            row[f"inset{m}r"] = {"surface_px": int(mm.sum()), "within_3deg": float(np.mean(ang[mm] < UP_TOL_DEG)),
+                                 "median_deg": float(np.median(ang[mm])), "p95_deg": float(np.percentile(ang[mm], 95))}
+        res[name] = row
     return res
 
 
@@ -180,8 +200,28 @@ def _raster_kernel():
     return raster
 
 
-def mesh_depth(ren, verts: np.ndarray, tris: np.ndarray) -> np.ndarray:
-    """Eye depth of the mesh per pixel of ``ren``'s last (mono) frame, inf where none."""
+def container_clip(cam, box) -> tuple[np.ndarray, np.ndarray]:
+    """Eye depths (entry, exit) of each pixel's ray in the box ((x0, y0, z0), (x1, y1, z1))."""
+    R, U, F = cam.basis()
+    jj, ii = np.mgrid[0:cam.height, 0:cam.width]
+    f = cam.focal_px
+    d = (R * ((ii + 0.5 - cam.width / 2) / f)[..., None] - U * ((jj + 0.5 - cam.height / 2) / f)[..., None] + F)
+    o = np.asarray(cam.eye, np.float64)
+    lo, hi = (np.asarray(c, np.float64) for c in box)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ta, tb = (lo - o) / d, (hi - o) / d
+    t0 = np.maximum(np.nanmax(np.minimum(ta, tb), axis=-1), 0.0)
+    t1 = np.nanmin(np.maximum(ta, tb), axis=-1)
+    return t0, t1
+
+
+def mesh_depth(ren, verts: np.ndarray, tris: np.ndarray, container=None) -> np.ndarray:
+    """Eye depth of the mesh per pixel of ``ren``'s last (mono) frame, inf where none.
+
+    ``container``: the scene's domain; the liquid ends at its walls, so where the mesh's first hit
+    lies outside it (splashsurf's surface of particles resting against a wall bulges ~1 r through
+    the wall) the depth is the ray's entry into the container, and a first hit beyond the ray's
+    exit is no hit. The SSF's anisotropic path clips its splats the same way."""
     import taichi as ti
 
     from vipfluid.render import kernels as K
@@ -192,6 +232,9 @@ def mesh_depth(ren, verts: np.ndarray, tris: np.ndarray) -> np.ndarray:
                      np.ascontiguousarray(tris, np.int32), b.env_depth, bits)
     z = bits.to_numpy().view(np.float32).astype(np.float64)
     z[z >= 1e29] = np.inf
+    if container is not None:
+        t0, t1 = container_clip(ren.camera, container)
+        z = np.where(z > t1, np.inf, np.maximum(z, t0))
     return z
 
 
@@ -199,29 +242,37 @@ def mesh_compare(states: dict, scene_name: str) -> list[dict]:
     from vipfluid.io.mesh import reconstruct
     from vipfluid.scenes import load_scene
     sc = load_scene(scene_name)
+    box = (tuple(sc.domain.min), tuple(sc.domain.max))
     rows = []
     old, new = renderers(sc, 960, 540)
     from vipfluid.render.scene_view import renderer_for
-    unsmoothed = renderer_for(sc, "shaded", False, 960, 540, 4, share_buffers=False, anisotropic=True,
-                              aniso_smoothing=0.0)
+    yu_turk = renderer_for(sc, "shaded", False, 960, 540, 4, share_buffers=False, anisotropic=True,
+                           aniso_centres="laplacian", aniso_axes="volume", container=False)
     for f, s in states.items():
         r = float(s["r"].min())
         t0 = time.perf_counter()
         v, t = reconstruct(s["x"], r)
         mesh_s = time.perf_counter() - t0
-        for name, ren in (("isotropic", old), ("anisotropic", new), ("anisotropic, no centre smoothing", unsmoothed)):
+        for name, ren in (("isotropic", old), ("anisotropic", new), ("anisotropic, Yu & Turk (before)", yu_turk)):
             ren.render(s["x"], s["r"])
             g = ren.gbuffer.numpy()
-            zm = mesh_depth(ren, v, t)
+            zm = mesh_depth(ren, v, t, box)
             ms, mm = g["mask"], np.isfinite(zm)
             both = ms & mm
             d = np.abs(g["depth"][both] - zm[both]) / r
+            # pixels where the mesh ends at a container wall (the liquid against the open front
+            # wall): both depths are the wall's there when the SSF is clipped too
+            t_in, _ = container_clip(ren.camera, box)
+            wall = np.abs(zm[both] - t_in[both]) < 1e-6 * t_in[both]
             rows.append({"scene": scene_name, "frame": f, "path": name, "r": r, "resolution": "960x540",
                          "median_r": float(np.median(d)) if d.size else None,
                          "p90_r": float(np.percentile(d, 90)) if d.size else None,
                          "ssf_covers_mesh": float(both.sum() / max(mm.sum(), 1)),
                          "mesh_covers_ssf": float(both.sum() / max(ms.sum(), 1)),
                          "signed_median_r": float(np.median((g["depth"][both] - zm[both]) / r)) if d.size else None,
+                         "mesh_on_wall": float(wall.mean()) if d.size else None,
+                         "median_r_off_wall": float(np.median(d[~wall])) if (~wall).any() else None,
+                         "p90_r_off_wall": float(np.percentile(d[~wall], 90)) if (~wall).any() else None,
                          "triangles": int(len(t)), "mesh_s": mesh_s})
     return rows
 
@@ -271,7 +322,7 @@ def figure(all_states: dict, frames: list[int], path: Path, panel=(384, 216)) ->
         rows.append(np.concatenate(row, axis=1))
     grid = np.concatenate(rows, axis=0)
     path.parent.mkdir(parents=True, exist_ok=True)
-    iio.imwrite(path, grid, quality=82) if path.suffix.lower() in (".jpg", ".jpeg") else iio.imwrite(path, grid)
+    iio.imwrite(path, grid, quality=72) if path.suffix.lower() in (".jpg", ".jpeg") else iio.imwrite(path, grid)
 
 
 def main(argv=None) -> int:
@@ -279,6 +330,7 @@ def main(argv=None) -> int:
     ap.add_argument("--n-star", type=int, default=250)
     ap.add_argument("--frames", type=int, nargs="+", default=[50, 100, 150])
     ap.add_argument("--pool-seconds", type=float, default=2.0)
+    ap.add_argument("--pool-n-star", type=int, nargs="+", default=None, help="pool n* (default: --n-star)")
     ap.add_argument("--parts", default="pool,mesh,timing,figure")
     ap.add_argument("--methods", default="hires,vip", help="figure rows")
     ap.add_argument("--out", default="benchmarks/results/render_quality.json")
@@ -293,7 +345,7 @@ def main(argv=None) -> int:
            f"{os.cpu_count()} CPUs, VIPFLUID_THREADS={os.environ.get('VIPFLUID_THREADS', '')}"}
     t_all = time.perf_counter()
     if "pool" in parts:
-        res["pool"] = pool(a.n_star, a.pool_seconds, cache)
+        res["pool"] = [pool(n, a.pool_seconds, cache) for n in (a.pool_n_star or [a.n_star])]
         print(json.dumps(res["pool"], indent=1), file=sys.stderr)
     states = {}
     methods = a.methods.split(",")
@@ -311,7 +363,8 @@ def main(argv=None) -> int:
                 continue
             print(f"  mesh {r['scene']}@{r['frame']} {r['path']}: median {r['median_r']:.2f} r, p90 {r['p90_r']:.2f} r,"
                   f" signed median {r['signed_median_r']:+.2f} r, ssf covers {100 * r['ssf_covers_mesh']:.1f} %, "
-                  f"mesh covers {100 * r['mesh_covers_ssf']:.1f} %", file=sys.stderr)
+                  f"mesh covers {100 * r['mesh_covers_ssf']:.1f} %; on a wall {100 * r['mesh_on_wall']:.0f} %, "
+                  f"off it median {r['median_r_off_wall']:.2f} r p90 {r['p90_r_off_wall']:.2f} r", file=sys.stderr)
     if "timing" in parts:
         mid = a.frames[len(a.frames) // 2]
         res["timing"] = timing(states[("single-dam", "hires")][mid])
