@@ -6,11 +6,7 @@ import numpy as np
 import pytest
 
 
-@pytest.fixture(scope="module", autouse=True)
-def taichi_cpu():
-    import vipfluid.backend
-    vipfluid.backend.init("cpu")
-    yield
+FRESH_RUNTIME_PER_TEST = True   # a fresh Taichi runtime per test: kernels from the offline cache (conftest)
 
 
 def _slab(nx=16, ny=4, nz=16, r=0.02, jitter=0.1, seed=0):

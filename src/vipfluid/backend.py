@@ -40,6 +40,7 @@ def init(arch: str = "cpu", *, threads: int | None = None, debug: bool = False, 
         kwargs["cpu_max_num_threads"] = int(threads)
     if os.environ.get("VIPFLUID_FAST_COMPILE", "") not in ("", "0"):
         kwargs["advanced_optimization"] = False
+        _short_debug_info()
     tried = {"cpu": [ti.cpu], "cuda": [ti.cuda], "vulkan": [ti.vulkan],
              "auto": [ti.cuda, ti.vulkan, ti.cpu]}[arch]
     for a in tried:
@@ -51,6 +52,29 @@ def init(arch: str = "cpu", *, threads: int | None = None, debug: bool = False, 
                 raise BackendError(f"arch: {arch} requested but not available on this machine")
             return _current
     raise BackendError(f"arch: {arch} requested but not available on this machine")
+
+
+def _short_debug_info() -> None:
+    """Taichi's frontend builds, for every AST node of every kernel, an error-message snippet
+    with the source wrapped by textwrap and a caret line under the node: about half of the
+    Python time of turning a kernel into IR, paid again on every offline-cache hit (profiled in
+    docs/decisions/test-suite-time.md). Under VIPFLUID_FAST_COMPILE the snippet is the file,
+    line, function and that source line, without the carets. Only Taichi's compile-error text
+    changes; a Taichi without that method is left as it is."""
+    try:
+        from taichi.lang.ast.ast_transformer_utils import ASTTransformerContext
+    except ImportError:
+        return
+    if not hasattr(ASTTransformerContext, "get_pos_info") or getattr(ASTTransformerContext, "_vipfluid_short", False):
+        return
+
+    def get_pos_info(self, node):
+        i = node.lineno - 1
+        src = self.src[i] if 0 <= i < len(self.src) else ""
+        return f'File "{self.file}", line {node.lineno + self.lineno_offset}, in {self.func.func.__name__}:\n{src}\n'
+
+    ASTTransformerContext.get_pos_info = get_pos_info
+    ASTTransformerContext._vipfluid_short = True
 
 
 def reset() -> None:
