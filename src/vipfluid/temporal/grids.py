@@ -83,8 +83,8 @@ class CoarseGrid:
                 self.has_all[c] = 1
 
     @ti.func
-    def sample(self, x, l):
-        """Upsample: (velocity, ok) at x for level l (trilinear between cell centres)."""
+    def _lower_corner(self, x):
+        """Trilinear setup between cell centres: the lower corner cell and the fractions."""
         u = (x - self._geo[0]) * self._geo[1] - 0.5
         i0 = ti.Vector([0, 0, 0])
         f = ti.Vector([0.0, 0.0, 0.0])
@@ -92,17 +92,28 @@ class CoarseGrid:
             fl = ti.floor(u[k])
             i0[k] = ti.cast(fl, ti.i32)
             f[k] = ti.min(ti.max(u[k] - fl, 0.0), 1.0)
+        return i0, f
+
+    @ti.func
+    def _corner(self, i0, f, dx, dy, dz):
+        """Flat index (clamped to the grid) and trilinear weight of corner (dx, dy, dz)."""
+        cx = ti.min(ti.max(i0[0] + dx, 0), self._gx - 1)
+        cy = ti.min(ti.max(i0[1] + dy, 0), self._gy - 1)
+        cz = ti.min(ti.max(i0[2] + dz, 0), self._gz - 1)
+        w = (dx * f[0] + (1 - dx) * (1.0 - f[0])) * (dy * f[1] + (1 - dy) * (1.0 - f[1])) \
+            * (dz * f[2] + (1 - dz) * (1.0 - f[2]))
+        return (cz * self._gy + cy) * self._gx + cx, w
+
+    @ti.func
+    def sample(self, x, l):
+        """Upsample: (velocity, ok) at x for level l (trilinear between cell centres)."""
+        i0, f = self._lower_corner(x)
         acc = ti.Vector([0.0, 0.0, 0.0])
         wsum = 0.0
         acc_all = ti.Vector([0.0, 0.0, 0.0])
         wsum_all = 0.0
         for dz, dy, dx in ti.static(ti.ndrange(2, 2, 2)):
-            cx = ti.min(ti.max(i0[0] + dx, 0), self._gx - 1)
-            cy = ti.min(ti.max(i0[1] + dy, 0), self._gy - 1)
-            cz = ti.min(ti.max(i0[2] + dz, 0), self._gz - 1)
-            w = (dx * f[0] + (1 - dx) * (1.0 - f[0])) * (dy * f[1] + (1 - dy) * (1.0 - f[1])) \
-                * (dz * f[2] + (1 - dz) * (1.0 - f[2]))
-            c = (cz * self._gy + cy) * self._gx + cx
+            c, w = self._corner(i0, f, dx, dy, dz)
             if self.has[l, c] != 0:
                 acc += w * self.V[l, c]
                 wsum += w
@@ -130,24 +141,13 @@ class CoarseGrid:
         A cell holding one solved particle is that particle's velocity, not the flow's: an
         unsolved neighbour that took it whole followed it, and the two pushed each other to
         43 m/s (faucet, n* = 250)."""
-        u = (x - self._geo[0]) * self._geo[1] - 0.5
-        i0 = ti.Vector([0, 0, 0])
-        f = ti.Vector([0.0, 0.0, 0.0])
-        for k in ti.static(range(3)):
-            fl = ti.floor(u[k])
-            i0[k] = ti.cast(fl, ti.i32)
-            f[k] = ti.min(ti.max(u[k] - fl, 0.0), 1.0)
+        i0, f = self._lower_corner(x)
         acc = ti.Vector([0.0, 0.0, 0.0])
         bl = 0.0
         acc_all = ti.Vector([0.0, 0.0, 0.0])
         ba = 0.0
         for dz, dy, dx in ti.static(ti.ndrange(2, 2, 2)):
-            cx = ti.min(ti.max(i0[0] + dx, 0), self._gx - 1)
-            cy = ti.min(ti.max(i0[1] + dy, 0), self._gy - 1)
-            cz = ti.min(ti.max(i0[2] + dz, 0), self._gz - 1)
-            w = (dx * f[0] + (1 - dx) * (1.0 - f[0])) * (dy * f[1] + (1 - dy) * (1.0 - f[1])) \
-                * (dz * f[2] + (1 - dz) * (1.0 - f[2]))
-            c = (cz * self._gy + cy) * self._gx + cx
+            c, w = self._corner(i0, f, dx, dy, dz)
             if self.has[l, c] != 0:
                 q = w * ti.min(1.0, self.msum[l, c] / m_min)
                 acc += q * self.V[l, c]
