@@ -90,24 +90,20 @@ class EmitterState:
     def __init__(self, spec, dx: float, level: int, offset: int, levels: dict | None = None):
         self.spec = spec
         self.dir = np.asarray(spec.direction, np.float64) / np.linalg.norm(spec.direction)
-        self._discs: dict[int, tuple[np.ndarray, int, float]] = {}
+        self._discs: dict[int, tuple[np.ndarray, int, float, float]] = {}
         cands = {int(lv): best_disc(self.dir, spec.radius, d) + (d,) for lv, d in sorted((levels or {level: dx}).items())}
         # a level whose layers would overlap is not emitted at (the adaptivity coarsens later);
         # if every level would, the finest is kept and the run says so
         ok = [lv for lv, (_, sp, d) in cands.items() if sp >= MIN_LAYER_RATIO * d] or [min(cands)]
         self.skipped = sorted(set(cands) - set(ok))
+        off = offset
         for lv in ok:
             disc, sp, d = cands[lv]
             if sp < MIN_LAYER_RATIO * d:
                 log.warning("emitter at %s: the nozzle (radius %.3g m) is narrower than this level's particles "
                             "(spacing %.3g m); its layers overlap (%.2f dx apart), raise n* or the radius",
                             list(spec.center), spec.radius, d, sp / d)
-        off = offset
-        self._spacing = {}
-        for lv in ok:
-            disc, sp, d = cands[lv]
-            self._discs[lv] = (disc, off, sp)
-            self._spacing[lv] = d
+            self._discs[lv] = (disc, off, sp, d)     # points, buffer offset, layer spacing, particle spacing
             off += len(disc)
         self.size = off - offset          # disc slots used in the buffer
         self.level = self._allowed(level)
@@ -152,7 +148,7 @@ class EmitterState:
             # old one's last: a 2 -> 1 switch at n* = 250 sent such a pair off at 12 m/s); the
             # first layer of the new level leaves once the last one is far enough not to overlap
             # it, which emits up to MIN_LAYER_RATIO dx less flow per switch than the nozzle's
-            gap = MIN_LAYER_RATIO * 0.5 * (self._spacing[self.level] + self._spacing[level])
+            gap = MIN_LAYER_RATIO * 0.5 * (self._discs[self.level][3] + self._discs[level][3])
             self.level = level
             self.due = max(self.dx, gap)
 
