@@ -41,6 +41,7 @@ def init(arch: str = "cpu", *, threads: int | None = None, debug: bool = False, 
     if os.environ.get("VIPFLUID_FAST_COMPILE", "") not in ("", "0"):
         kwargs["advanced_optimization"] = False
         _short_debug_info()
+        _cached_kernel_source()
     tried = {"cpu": [ti.cpu], "cuda": [ti.cuda], "vulkan": [ti.vulkan],
              "auto": [ti.cuda, ti.vulkan, ti.cpu]}[arch]
     for a in tried:
@@ -75,6 +76,38 @@ def _short_debug_info() -> None:
 
     ASTTransformerContext.get_pos_info = get_pos_info
     ASTTransformerContext._vipfluid_short = True
+
+
+def _cached_kernel_source() -> None:
+    """Taichi's frontend reads a kernel's source again (inspect.getsourcelines: a walk over
+    sys.modules, then tokenizing the file's block) and re-wraps every line with textwrap each time
+    it instantiates the kernel: for every Simulation, since a kernel's instance key holds the
+    object and the fields it reads. About 40 % of the frontend's time in an eval job
+    (docs/decisions/test-suite-time.md). Under VIPFLUID_FAST_COMPILE these lookups are memoised
+    per function and per line; the source, the IR and the values are the same. A Taichi whose
+    frontend does not look them up that way is left as it is."""
+    import functools
+    import textwrap
+    import types
+    try:
+        from taichi.lang import kernel_impl
+    except ImportError:
+        return
+    if getattr(kernel_impl, "_vipfluid_cached", False) or not all(
+            hasattr(kernel_impl, a) for a in ("getsourcelines", "getsourcefile", "textwrap")):
+        return
+    lines_of, file_of = functools.lru_cache(maxsize=None)(kernel_impl.getsourcelines), \
+        functools.lru_cache(maxsize=None)(kernel_impl.getsourcefile)
+
+    def getsourcelines(obj):
+        lines, start = lines_of(obj)
+        return list(lines), start
+
+    kernel_impl.getsourcelines = getsourcelines
+    kernel_impl.getsourcefile = file_of
+    kernel_impl.textwrap = types.SimpleNamespace(fill=functools.lru_cache(maxsize=None)(textwrap.fill),
+                                                 dedent=textwrap.dedent)
+    kernel_impl._vipfluid_cached = True
 
 
 def reset() -> None:
