@@ -95,20 +95,27 @@ def energies(sim, emitted_from: int | None = None) -> tuple[float, float]:
     return ke, pe
 
 
-def level_gap(sim) -> int:
-    """Largest level difference between neighbours (the solver's relation: |x_ij| < max(h_ij, h_ji))."""
+def level_gap(sim) -> tuple[int, float]:
+    """Largest level difference between neighbours (the solver's relation: |x_ij| < max(h_ij, h_ji))
+    and the share of particles with a neighbour more than one level away."""
     from scipy.spatial import cKDTree
 
     from vipfluid.solver.kernels import pair_reach_np
     d = sim.state()
     if len(d["x"]) < 2:
-        return 0
+        return 0, 0.0
     pairs = cKDTree(d["x"]).query_pairs(float(d["h"].max()), output_type="ndarray")
     if not len(pairs):
-        return 0
+        return 0, 0.0
     i, j = pairs[:, 0], pairs[:, 1]
     near = np.linalg.norm(d["x"][i] - d["x"][j], axis=1) < pair_reach_np(d["h"][i], d["h"][j])
-    return int(np.abs(d["level"][i] - d["level"][j])[near].max()) if near.any() else 0
+    if not near.any():
+        return 0, 0.0
+    dl = np.abs(d["level"][i] - d["level"][j])[near]
+    wide = np.zeros(len(d["x"]), bool)
+    wide[i[near][dl > 1]] = True
+    wide[j[near][dl > 1]] = True
+    return int(dl.max()), float(wide.mean())
 
 
 def constraint_change(sim, adapt_frame) -> dict:
@@ -268,7 +275,8 @@ def run(scene: str, method: str, n_star: int, seed: int, frames: int, paired: in
         out.update(changed_mass=float(np.mean(churn["changed_mass"])) if churn["changed_mass"] else 0.0,
                    within30_reversal=churn["within30_reversal"] / ch, within30_cascade=churn["within30_cascade"] / ch,
                    merge_undo30=churn["merge_undo30"] / max(churn["merges"], 1),
-                   level_gap_max=max(gaps) if gaps else None,
+                   level_gap_max=max(g for g, _ in gaps) if gaps else None,
+                   level_gap_wide=float(np.mean([w for _, w in gaps])) if gaps else None,
                    emitted_within1=entry["within1"] / entry["n"] if entry["n"] else None,
                    emitted_exact=entry["exact"] / entry["n"] if entry["n"] else None)
     if pairs:
@@ -296,7 +304,7 @@ def table(results: list[dict]) -> str:
         groups.setdefault((r["scene"], r["n_star"], r["method"]), []).append(r)
     lines = ["| scene | n* | method | seeds | KE 151-200 (J) | KE / hires | max speed / hires | substeps / hires | "
              "particles | ms/frame | events/frame | changed mass/frame | re-change <30 (rev / casc) | "
-             "merges undoing split <30 | max level gap | emitted at / within 1 of target |",
+             "merges undoing split <30 | max level gap (particles > 1 apart) | emitted at / within 1 of target |",
              "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for (scene, ns, method), rs in sorted(groups.items(), key=lambda kv: (kv[0][0], kv[0][1], ORDER.get(kv[0][2], 9))):
         hs = [ref.get((scene, ns, r["seed"])) for r in rs]
@@ -314,7 +322,8 @@ def table(results: list[dict]) -> str:
                      f"{g('changed_mass', '{:.2%}') if method != 'hires' else '-'} | "
                      + (f"{g('within30_reversal', '{:.1%}')} / {g('within30_cascade', '{:.1%}')}" if method != "hires" else "-")
                      + f" | {g('merge_undo30', '{:.1%}') if method != 'hires' else '-'} | "
-                     f"{max((r.get('level_gap_max') or 0) for r in rs) if method != 'hires' else '-'} | "
+                     + (f"{max((r.get('level_gap_max') or 0) for r in rs)} ({g('level_gap_wide', '{:.2%}')})"
+                        if method != "hires" else "-") + " | "
                      + (f"{g('emitted_exact', '{:.0%}')} / {g('emitted_within1', '{:.0%}')}" if method != "hires" else "-")
                      + " |")
     pr = [r for r in results if "paired_frames" in r]

@@ -219,8 +219,10 @@ def test_alternate_frames_split_then_merge():
 
 def test_level_gap_keeps_neighbours_within_one_level():
     """Events do not open a gap of two levels between listed neighbours; the flow can still
-    carry fine material next to coarse within a frame. Measured: a few pairs at the edge of the
-    reach, well under 1 % (benchmarks/adaptivity.py reports the largest gap)."""
+    carry fine material next to coarse. Measured (single-dam, n* = 2000, frames 20-120): 0.7-2.7 %
+    of the neighbour pairs, mostly level 0 against 2 at 0.85 of the pair reach
+    (docs/decisions/adaptivity-balance.md; benchmarks/adaptivity.py reports the largest gap and
+    the share of particles with such a neighbour)."""
     from scipy.spatial import cKDTree
 
     from vipfluid.solver.kernels import pair_reach_np
@@ -247,6 +249,46 @@ def test_level_gap_keeps_neighbours_within_one_level():
     i, j = pairs[:, 0], pairs[:, 1]
     near = np.linalg.norm(d["x"][i] - d["x"][j], axis=1) < pair_reach_np(d["h"][i], d["h"][j])
     assert np.abs(d["level"][i] - d["level"][j])[near].max() >= 2
+
+
+def _wide_pairs(d, t):
+    """Number of neighbour pairs (the solver's reach) more than one level apart."""
+    from scipy.spatial import cKDTree
+
+    from vipfluid.solver.kernels import pair_reach_np
+    pairs = cKDTree(d["x"]).query_pairs(float(d["h"].max()), output_type="ndarray")
+    i, j = pairs[:, 0], pairs[:, 1]
+    near = np.linalg.norm(d["x"][i] - d["x"][j], axis=1) < pair_reach_np(d["h"][i], d["h"][j])
+    return int(np.sum(np.abs(d["level"][i] - d["level"][j])[near] > 1))
+
+
+@pytest.mark.parametrize("balance", [True, False])
+def test_balance_splits_a_particle_next_to_one_two_levels_finer(balance):
+    """What flow does (level 0 against level 2, as a jet carries fine material into a coarse
+    pool): with the 2:1 balance the coarse side of the interface splits one level at the next
+    split frame although its own target is its level; without it the gap stays."""
+    from vipfluid.config import SolverConfig
+    from vipfluid.solver.boundary import Boundary
+    from vipfluid.solver.pbf import PBFSolver
+    t, x, lv = _interface_lattice(0, 2)
+    p = Particles(4 * len(x))
+    p.set(x, np.zeros_like(x), lv, t)
+    ad = Adaptivity(p, t, AdaptivityConfig(balance=balance))
+    sv = PBFSolver(p, Boundary((0, 0, 0), (1, 1, 1), [], []), t, SolverConfig(max_neighbors=256))
+    sv.set_level_range(0, 2)
+    sv.measure_density(project=False)                        # sorts and builds the neighbour lists
+    before = p.numpy()
+    wide0 = _wide_pairs(before, t)
+    assert wide0 > 0
+    s = ad.update(p.level, p.n, neighbors=sv.grid)            # frame 0: a split frame; target = own level
+    d = p.numpy()
+    assert np.float64(d["m"].astype(np.float64).sum()) == np.float64(before["m"].astype(np.float64).sum())
+    if balance:
+        assert s["balance_splits"] > 0 and s["splits"] == s["balance_splits"] and s["merges"] == 0
+        assert np.all(np.isin(d["level"], (0, 1, 2)))
+        assert _wide_pairs(d, t) <= 0.05 * wide0, (wide0, _wide_pairs(d, t))
+    else:
+        assert s["balance_splits"] == s["splits"] == 0 and _wide_pairs(d, t) == wide0
 
 
 def test_cli_sets_adaptivity_and_writes_it_to_the_manifest(tmp_path):

@@ -42,6 +42,11 @@ class AdaptivityConfig(BaseModel):
     level_gap: Annotated[int, Field(ge=0, le=8)] = 1
     """Largest level difference allowed between neighbours: a split or merge that would make it
     larger waits (0 = off). Uses the solver's neighbour lists."""
+    balance: bool = False
+    """2:1 balance by splitting: a particle whose neighbour is more than ``level_gap`` levels
+    finer (the flow brought them together; events do not) splits one level at the next split
+    frame, without waiting for its target. Off by default: it halves the share of such pairs but
+    doubles the events and the churn (docs/decisions/adaptivity-balance.md)."""
     alternate: bool = True
     """Split on even frames, merge on odd ones (so a split and a merge side by side cannot open
     a gap of two levels in one frame)."""
@@ -66,7 +71,7 @@ class AdaptivityConfig(BaseModel):
     def paper(cls, **kw) -> "AdaptivityConfig":
         """Alg. 1-2 as printed: immediate, up to 3 levels a split, no churn limits, no blending."""
         base = dict(max_split_levels=3, persist_refine=0, persist_coarsen=0, change_guard_frames=0,
-                    cascade_guard_frames=0, level_gap=0, fit_split=False,
+                    cascade_guard_frames=0, level_gap=0, balance=False, fit_split=False,
                     alternate=False, blend_time=0.0, blend_xsph=0.0, saliency_every=1)
         base.update(kw)
         return cls(**base)

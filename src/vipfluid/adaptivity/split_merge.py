@@ -52,8 +52,8 @@ HISTORY_FRESH = {"since_split": SINCE_MAX, "since_change": SINCE_MAX, "persist":
 OPEN, MATCHED, REJECTED, NOT_CAND = 1, 2, 3, 0
 
 # counters (indices into _ctr)
-C_SPLIT, C_CHILDREN, C_REFUSED, C_MERGE, C_RB_OVERLAP, C_RB_RECENT, C_UNPAIRED, C_MISMATCH, C_WANT_MERGE = range(9)
-N_CTR = 9
+C_SPLIT, C_CHILDREN, C_REFUSED, C_MERGE, C_RB_OVERLAP, C_RB_RECENT, C_UNPAIRED, C_MISMATCH, C_WANT_MERGE, C_BALANCE = range(10)
+N_CTR = 10
 
 
 @ti.func
@@ -208,7 +208,8 @@ class Adaptivity:
 
         Returns a dict: frame, n_before, n_after, splits (parents split), split_children
         (particles added by splits), capacity_refusals (parents not split), merges (pairs
-        merged), merge_candidates, unpaired (candidates without a partner), rollbacks
+        merged), merge_candidates, balance_splits (parents split by ``balance``), unpaired
+        (candidates without a partner), rollbacks
         {overlap, recent_split}, particles_per_level (list), total_mass (kg, float64),
         time_ms.
         """
@@ -230,7 +231,7 @@ class Adaptivity:
         gap = cfg.level_gap if neighbors is not None else 0
         nb = neighbors if neighbors is not None else self._no_nbr()
         self._k_gate(n, cfg.persist_refine, cfg.persist_coarsen, cfg.change_guard_frames, cfg.cascade_guard_frames,
-                     gap, int(do_split),
+                     gap, int(cfg.balance), int(do_split),
                      int(do_merge), cfg.max_split_levels, nb.nbr, nb.n_nbr)
         if do_split and self.n_levels > 1:
             n = self._split(n, nb, int(neighbors is not None))
@@ -251,6 +252,7 @@ class Adaptivity:
             "capacity_refusals": int(ctr[C_REFUSED]),
             "merges": int(ctr[C_MERGE]),
             "merge_candidates": int(ctr[C_WANT_MERGE]),
+            "balance_splits": int(ctr[C_BALANCE]),
             "unpaired": int(ctr[C_UNPAIRED]),
             "rollbacks": {"overlap": int(ctr[C_RB_OVERLAP]), "recent_split": int(ctr[C_RB_RECENT])},
             "particles_per_level": [int(c) for c in lvl],
@@ -420,7 +422,8 @@ class Adaptivity:
 
     @ti.kernel
     def _k_gate(self, n: ti.i32, p_ref: ti.i32, p_coarse: ti.i32, guard: ti.i32, cascade: ti.i32, gap: ti.i32,
-                split_ok: ti.i32, merge_ok: ti.i32, kmax: ti.i32, nbr: ti.template(), n_nbr: ti.template()):
+                balance: ti.i32, split_ok: ti.i32, merge_ok: ti.i32, kmax: ti.i32, nbr: ti.template(),
+                n_nbr: ti.template()):
         """Churn limits (module doc): leave in ``tgt`` the level each particle may reach this frame."""
         for i in range(n):
             L = self.p.level[i]
@@ -450,18 +453,24 @@ class Adaptivity:
                     wait = guard
                 if sc > wait:
                     out = L + 1
-            if gap > 0 and out != L:
+            if gap > 0:
                 lmin = L
                 lmax = L
                 for k in range(n_nbr[i]):
                     lj = self.p.level[nbr[i, k]]
                     lmin = ti.min(lmin, lj)
                     lmax = ti.max(lmax, lj)
-                if out < L:
+                if balance != 0 and split_ok != 0 and out >= L and L - lmin > gap and (ld <= 0 or sc > guard):
+                    # 2:1 balance (opt-in): the flow put a neighbour more than `gap` levels finer;
+                    # split one level now, whatever the target and the coarser neighbours (the gap
+                    # this opens to them closes the same way at the next split frame)
+                    out = L - 1
+                    self._ctr[C_BALANCE] += 1
+                elif out < L:
                     out = ti.max(out, lmax - gap)      # the children stay within gap of every neighbour
                     if out > L:
                         out = L
-                elif out - lmin > gap:
+                elif out > L and out - lmin > gap:
                     out = L
             self.tgt[i] = out
 
