@@ -31,7 +31,14 @@ def measure(scene: str, n_star: int, method: str, frames: int, temporal: str | N
     from vipfluid.temporal import frame_rate_stats, load_temporal
     backend.init(arch)
     sim = Simulation(scene, n_star=n_star, method=method, arch=arch, temporal=load_temporal(temporal))
-    stats = [sim.step() for _ in range(frames)]
+    stats, ke = [], []
+    for f in range(1, frames + 1):
+        stats.append(sim.step())                 # wall_ms is timed inside step: the energy below is not in it
+        if f > 150:
+            n = sim.particles.n
+            v = sim.particles.v.to_numpy()[:n].astype(np.float64)
+            ke.append(0.5 * float(np.dot(sim.particles.m.to_numpy()[:n].astype(np.float64), (v * v).sum(1))))
+    late = stats[150:]
     cfg = sim.temporal_cfg
     st = stats[1:]
     solved = [round(s.particles * s.active_fraction) for s in st]
@@ -51,6 +58,10 @@ def measure(scene: str, n_star: int, method: str, frames: int, temporal: str | N
         # everything but the adaptivity (solver, emitters, vip-tsp's activation and grids) per substep
         "solver_ms_per_substep_median": float(np.median([(s.wall_ms - s.adapt_ms) / max(s.substeps, 1) for s in st])),
         "density_error_mean": float(np.mean([s.density_error for s in st])),
+        # issue 12's energy criteria over frames 151-200 (None for shorter runs)
+        "ke_late": float(np.mean(ke)) if ke else None,
+        "vmax_late": float(np.median([s.max_speed for s in late])) if late else None,
+        "substeps_late": float(np.mean([s.substeps for s in late])) if late else None,
         "samples": [[s.wall_ms, a, s.particles] for a, s in zip(solved, st)],
     }
 
@@ -65,6 +76,14 @@ def table(rows: list[dict]) -> str:
                    f"{r['active_fraction_mean']:.3f} | "
                    f"{r['model_ms_mean']:.1f} | {f(r['wall'])} | {f(r['model'])} | {r['tau_window_mean']:.2f} ({r['clock']}) |")
     by = {r["method"]: r for r in rows}
+    h = by.get("hires")
+    if h and h.get("ke_late"):
+        out += ["", "Frames 151-200 against hires (issue 12): KE / largest speed (median) / substeps", ""]
+        for r in rows:
+            if r.get("ke_late") is not None:
+                out.append(f"- {r['method']}: KE {r['ke_late']:.1f} J ({r['ke_late'] / h['ke_late']:.2f}x), "
+                           f"{r['vmax_late']:.2f} m/s ({r['vmax_late'] / h['vmax_late']:.2f}x), "
+                           f"{r['substeps_late']:.1f} substeps ({r['substeps_late'] / h['substeps_late']:.2f}x)")
     if "vip" in by and "vip-tsp" in by and "solver_ms_per_substep_median" in by["vip"]:
         # issue 13 item 5: an unsolved particle really skips the solver
         v, t = by["vip"], by["vip-tsp"]
@@ -101,6 +120,8 @@ def main(argv=None) -> int:
     if a.one:
         print(json.dumps(measure(a.scene, a.n_star, a.methods, a.frames, a.temporal, a.arch)))
         return 0
+    from vipfluid.io import machine_info, write_json_atomic
+    info = machine_info()
     rows = []
     for m in a.methods.split(","):
         cmd = [sys.executable, __file__, "--one", "--scene", a.scene, "--n-star", str(a.n_star), "--methods", m,
@@ -110,9 +131,11 @@ def main(argv=None) -> int:
             print(f"{m}: failed\n{r.stderr[-2000:]}", file=sys.stderr)
             continue
         rows.append(json.loads(r.stdout.strip().splitlines()[-1]))
-        print(f"  done: {m} ({rows[-1]['particles_mean']:,.0f} particles)", file=sys.stderr)
-    from vipfluid.io import machine_info, write_json_atomic
-    info = machine_info()
+        print(f"  done: {m} ({rows[-1]['particles_mean']:,.0f} particles, {rows[-1]['wall_ms_median']:.0f} ms/frame)",
+              file=sys.stderr)
+        # the finished methods survive an interrupted run
+        write_json_atomic(Path(a.json), {"machine": info, "args": vars(a), "partial": True,
+                                         "results": [{k: v for k, v in x.items() if k != "samples"} for x in rows]})
     print(f"\nmethods benchmark, scene {a.scene}, n* {a.n_star}, {a.frames} frames, arch {a.arch}, "
           f"{info.get('cpu_model', '?')}, {os.environ.get('VIPFLUID_THREADS') or info['cpu_count']} threads\n")
     print(table(rows))
