@@ -168,7 +168,9 @@ def run(scene: str, method: str, n_star: int, seed: int, frames: int, paired: in
     from vipfluid.adaptivity.split_merge import C_CHILDREN
     sim = Simulation(scene, n_star=n_star, method=method, seed=seed, adaptivity=adapt)
     rows = []
-    # emitted particles against their first target (captured where the targets are computed)
+    # emitted particles against their first target from the saliency model (captured where the
+    # targets are computed; vip evaluates every saliency_every frames, and in between an emitted
+    # particle has no saliency yet, so its held target says nothing about where it entered)
     entry = {"n": 0, "within1": 0, "exact": 0}
     emitted_last: list[tuple[int, int]] = []
     if sim.method.adaptive and sim.emitters:
@@ -176,6 +178,8 @@ def run(scene: str, method: str, n_star: int, seed: int, frames: int, paired: in
 
         def _targets(gs, hysteresis, lap=lambda name: None, evaluate=True):
             out = orig_targets(gs, hysteresis, lap, evaluate)
+            if not evaluate:
+                return out
             n = sim.particles.n
             pid = sim.particles.pid.to_numpy()[:n]
             mask = np.zeros(n, bool)
@@ -184,6 +188,7 @@ def run(scene: str, method: str, n_star: int, seed: int, frames: int, paired: in
             if mask.any():
                 d = np.abs(sim.particles.level.to_numpy()[:n][mask] - sim._target.to_numpy()[:n][mask])
                 entry["n"] += int(mask.sum()); entry["within1"] += int(np.sum(d <= 1)); entry["exact"] += int(np.sum(d == 0))
+            emitted_last.clear()
             return out
         sim._targets = _targets
     last_change: dict[int, tuple[int, int]] = {}     # pid -> (frame, direction)
@@ -220,7 +225,7 @@ def run(scene: str, method: str, n_star: int, seed: int, frames: int, paired: in
         t0 = time.perf_counter()
         s = sim.step()
         wall = (time.perf_counter() - t0) * 1e3
-        emitted_last = [r for e in sim.emitters for r in e.recent if r[0] >= pid0]
+        emitted_last.extend(r for e in sim.emitters for r in e.recent if r[0] >= pid0)   # until an evaluation
         ke, pe = energies(sim)
         n = sim.particles.n
         if sim.method.adaptive and f > 100:
