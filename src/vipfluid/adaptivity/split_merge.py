@@ -453,7 +453,7 @@ class Adaptivity:
                     wait = guard
                 if sc > wait:
                     out = L + 1
-            if gap > 0:
+            if gap > 0 and (out != L or balance != 0):
                 lmin = L
                 lmax = L
                 for k in range(n_nbr[i]):
