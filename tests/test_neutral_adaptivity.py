@@ -217,25 +217,34 @@ def test_alternate_frames_split_then_merge():
     assert s1["merges"] == 1
 
 
+def _pair_level_gaps(d):
+    """Level differences of the neighbour pairs (the solver's relation, |x_ij| < max(h_ij, h_ji))."""
+    from scipy.spatial import cKDTree
+
+    from vipfluid.solver.kernels import pair_reach_np
+    pairs = cKDTree(d["x"]).query_pairs(float(d["h"].max()), output_type="ndarray")
+    i, j = pairs[:, 0], pairs[:, 1]
+    near = np.linalg.norm(d["x"][i] - d["x"][j], axis=1) < pair_reach_np(d["h"][i], d["h"][j])
+    return np.abs(d["level"][i] - d["level"][j])[near]
+
+
+def _wide_pairs(d):
+    """Number of neighbour pairs more than one level apart."""
+    return int(np.sum(_pair_level_gaps(d) > 1))
+
+
 def test_level_gap_keeps_neighbours_within_one_level():
     """Events do not open a gap of two levels between listed neighbours; the flow can still
     carry fine material next to coarse. Measured (single-dam, n* = 2000, frames 20-120): 0.7-2.7 %
     of the neighbour pairs, mostly level 0 against 2 at 0.85 of the pair reach
     (docs/decisions/adaptivity-balance.md; benchmarks/adaptivity.py reports the largest gap and
     the share of particles with such a neighbour)."""
-    from scipy.spatial import cKDTree
-
-    from vipfluid.solver.kernels import pair_reach_np
     sim = _vip(n_star=250, persist_refine=0, cascade_guard_frames=0)
     bad = total = 0
     for f in range(24):
         sim.step()
         if f % 6 == 5:
-            d = sim.state()
-            pairs = cKDTree(d["x"]).query_pairs(float(d["h"].max()), output_type="ndarray")
-            i, j = pairs[:, 0], pairs[:, 1]
-            near = np.linalg.norm(d["x"][i] - d["x"][j], axis=1) < pair_reach_np(d["h"][i], d["h"][j])
-            gap = np.abs(d["level"][i] - d["level"][j])[near]
+            gap = _pair_level_gaps(sim.state())
             bad += int(np.sum(gap > 1)); total += len(gap)
             assert gap.max() <= 2
     assert len(set(sim.state()["level"].tolist())) >= 3     # the test refines at all
@@ -244,22 +253,7 @@ def test_level_gap_keeps_neighbours_within_one_level():
     sim = _vip(n_star=250, persist_refine=0, cascade_guard_frames=0, level_gap=0, max_split_levels=3)
     for _ in range(6):
         sim.step()
-    d = sim.state()
-    pairs = cKDTree(d["x"]).query_pairs(float(d["h"].max()), output_type="ndarray")
-    i, j = pairs[:, 0], pairs[:, 1]
-    near = np.linalg.norm(d["x"][i] - d["x"][j], axis=1) < pair_reach_np(d["h"][i], d["h"][j])
-    assert np.abs(d["level"][i] - d["level"][j])[near].max() >= 2
-
-
-def _wide_pairs(d, t):
-    """Number of neighbour pairs (the solver's reach) more than one level apart."""
-    from scipy.spatial import cKDTree
-
-    from vipfluid.solver.kernels import pair_reach_np
-    pairs = cKDTree(d["x"]).query_pairs(float(d["h"].max()), output_type="ndarray")
-    i, j = pairs[:, 0], pairs[:, 1]
-    near = np.linalg.norm(d["x"][i] - d["x"][j], axis=1) < pair_reach_np(d["h"][i], d["h"][j])
-    return int(np.sum(np.abs(d["level"][i] - d["level"][j])[near] > 1))
+    assert _pair_level_gaps(sim.state()).max() >= 2
 
 
 @pytest.mark.parametrize("balance", [True, False])
@@ -278,7 +272,7 @@ def test_balance_splits_a_particle_next_to_one_two_levels_finer(balance):
     sv.set_level_range(0, 2)
     sv.measure_density(project=False)                        # sorts and builds the neighbour lists
     before = p.numpy()
-    wide0 = _wide_pairs(before, t)
+    wide0 = _wide_pairs(before)
     assert wide0 > 0
     s = ad.update(p.level, p.n, neighbors=sv.grid)            # frame 0: a split frame; target = own level
     d = p.numpy()
@@ -286,9 +280,9 @@ def test_balance_splits_a_particle_next_to_one_two_levels_finer(balance):
     if balance:
         assert s["balance_splits"] > 0 and s["splits"] == s["balance_splits"] and s["merges"] == 0
         assert np.all(np.isin(d["level"], (0, 1, 2)))
-        assert _wide_pairs(d, t) <= 0.05 * wide0, (wide0, _wide_pairs(d, t))
+        assert _wide_pairs(d) <= 0.05 * wide0, (wide0, _wide_pairs(d))
     else:
-        assert s["balance_splits"] == s["splits"] == 0 and _wide_pairs(d, t) == wide0
+        assert s["balance_splits"] == s["splits"] == 0 and _wide_pairs(d) == wide0
 
 
 def test_cli_sets_adaptivity_and_writes_it_to_the_manifest(tmp_path):
