@@ -90,8 +90,11 @@ def run(spec: dict) -> dict:
     if not is_ref:
         ck = np.load(ref_dir / "checkpoint.npz")
         capacity = int(len(ck["x"]) * 1.25) + 1024
+    # ``adaptivity``: AdaptivityConfig overrides of this job's run (benchmarks/quality.py; the
+    # harness sets none, so its runs keep the defaults)
     sim = Simulation(scene, n_star=n_star, method=method, seed=seed, arch=cfg.arch, gaze=cfg.gaze,
-                     view_size=(W, H), temporal=cfg.temporal, capacity=capacity)
+                     view_size=(W, H), temporal=cfg.temporal, capacity=capacity,
+                     adaptivity=spec.get("adaptivity") if not is_ref else None)
     sim.keep_saliency = sim.method.policy == "vip"
     N = sim.cfg.n_levels
     shaded = renderer_for(sim.scene, "shaded", False, W, H, N)
