@@ -23,9 +23,17 @@ def taichi_cpu(request):
 
 
 def _fresh_runtime(request):
+    fresh_taichi(getattr(request.module, "TAICHI_THREADS", None))
+
+
+def fresh_taichi(threads=None):
+    """A fresh Taichi runtime now (every field and kernel of the old one is gone). A test that
+    builds several simulations one after the other calls it before each, once it has kept what
+    it checks of the previous one as numpy: each is then first in its runtime and Taichi's
+    offline cache serves its kernels (docs/decisions/test-suite-time.md)."""
     from vipfluid import backend
     backend.reset()
-    backend.init("cpu", threads=getattr(request.module, "TAICHI_THREADS", None))
+    backend.init("cpu", threads=threads)
 
 
 @pytest.fixture(autouse=True)

@@ -6,6 +6,7 @@ churn, the paired one-frame test) is measured by benchmarks/adaptivity.py
 import numpy as np
 import pytest
 
+from conftest import fresh_taichi
 from vipfluid import Simulation
 from vipfluid.config import ConfigError
 from vipfluid.saliency.fovea import fovea_levels_np
@@ -15,7 +16,8 @@ FRESH_RUNTIME_PER_TEST = True   # a fresh Taichi runtime per test: kernels from 
 
 @pytest.mark.parametrize("method", ["fovfluid", "vip"])
 def test_adaptive_methods_run_and_conserve_mass(method):
-    sim = Simulation("single-dam", n_star=300, method=method, gaze="fixed:0.5,0.5,0.6", view_size=(160, 90))
+    # n* and view as the 500-frame run below: the same kernels, compiled once (offline cache)
+    sim = Simulation("single-dam", n_star=250, method=method, gaze="fixed:0.5,0.5,0.6", view_size=(160, 90))
     for _ in range(8):
         s = sim.step()
     st = sim.state()
@@ -51,7 +53,6 @@ def test_vip_500_frames_conserves_and_stays_within_3x_hires_density_error():
         stats = [sim.step() for _ in range(500)]
         return sim, stats
     vip, vs = run("vip")
-    _, hs = run("hires")
     n0 = round(vip.initial_mass / float(vip.table.mass(3)))   # the n* baseline as built
     counts = np.array([s.particles for s in vs])
     assert counts.min() >= n0 and counts.max() <= 8 * n0
@@ -60,6 +61,9 @@ def test_vip_500_frames_conserves_and_stays_within_3x_hires_density_error():
     st = vip.state()
     assert np.isfinite(st["x"]).all() and np.isfinite(st["v"]).all()
     assert vip.outside_domain() == 0
+    del vip
+    fresh_taichi()            # hires first in its runtime: its kernels from the offline cache
+    _, hs = run("hires")
     # after the start-up transient (the first split of the whole baseline)
     assert max(s.density_error_max for s in vs[5:]) <= 3 * max(s.density_error_max for s in hs[5:])
     assert sum(s.splits for s in vs) > 0 and sum(s.merges for s in vs) > 0   # it did adapt

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import taichi as ti
 
+from conftest import fresh_taichi
 from vipfluid import Simulation
 from vipfluid.adaptivity import Adaptivity, AdaptivityConfig
 from vipfluid.solver.kernels import (cubic_np, cubic_wall_fraction_grad_ti, cubic_wall_fraction_np,
@@ -250,6 +251,8 @@ def test_level_gap_keeps_neighbours_within_one_level():
     assert len(set(sim.state()["level"].tolist())) >= 3     # the test refines at all
     assert bad <= 0.01 * total, (bad, total)
     # the same run with the gate off opens wider gaps (the test can tell the difference)
+    del sim
+    fresh_taichi()               # first in its runtime: kernels from the offline cache
     sim = _vip(n_star=250, persist_refine=0, cascade_guard_frames=0, level_gap=0, max_split_levels=3)
     for _ in range(6):
         sim.step()

@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import box_scene, n_star_for
+from conftest import box_scene, fresh_taichi, n_star_for
 from vipfluid import Simulation
 
 FRESH_RUNTIME_PER_TEST = True   # a fresh Taichi runtime per test: kernels from the offline cache (conftest)
@@ -78,6 +78,7 @@ def test_single_dam_is_stable_over_2000_steps():
 
 def test_same_seed_same_bits_different_seed_differs():
     def run(seed):
+        fresh_taichi()           # each run first in its runtime: one compilation, then the cache
         sim = Simulation("single-dam", n_star=300, method="lores", seed=seed)
         for _ in range(15):
             sim.step()

@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from conftest import fresh_taichi
 from vipfluid import Simulation
 
 
@@ -65,6 +66,7 @@ def test_capacity_is_never_exceeded_and_logged(caplog):
 
 def test_shipped_inflow_scenes_run_and_keep_balance():
     for name in ("jet-impact", "faucet"):
+        fresh_taichi()           # each first in its runtime: kernels from the offline cache
         sim = Simulation(name, n_star=600, method="lores")
         for _ in range(20):
             s = sim.step()

@@ -2,8 +2,9 @@
 import math
 
 import numpy as np
-import taichi as ti
 import pytest
+import taichi as ti
+from conftest import fresh_taichi
 
 from vipfluid import Simulation
 from vipfluid.config import ConfigError
@@ -186,8 +187,24 @@ def test_unsolved_particles_do_not_split_in_the_next_frame(runs):
 def runs():
     """vip, vip-tsp with the controller off, and vip-tsp under a 200 ms model clock (5 fps:
     tau ~ -18.7 from the second frame on, beta ~ 0.47), all from the same start."""
-    return {"vip": _run("vip", 25), "off": _run("vip-tsp", 25, {"controller": "off", "clock_c0_ms": 200.0}),
-            "on": _run("vip-tsp", 500, {"clock_c0_ms": 200.0})}
+    out = {}
+    for name, method, frames, temporal in (("vip", "vip", 25, None),
+                                           ("off", "vip-tsp", 25, {"controller": "off", "clock_c0_ms": 200.0}),
+                                           ("on", "vip-tsp", 500, {"clock_c0_ms": 200.0})):
+        fresh_taichi(TAICHI_THREADS)        # each run first in its runtime: cached kernels
+        sim, rows = _run(method, frames, temporal)
+        out[name] = (sim if name == "on" else _Kept(sim.state()), rows)
+    return out
+
+
+class _Kept:
+    """What the tests read of a run whose runtime is gone: its final state."""
+
+    def __init__(self, state):
+        self._state = state
+
+    def state(self):
+        return self._state
 
 
 def test_vip_tsp_with_the_controller_off_is_vip_bit_for_bit(runs):

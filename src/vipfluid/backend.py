@@ -35,7 +35,8 @@ def init(arch: str = "cpu", *, threads: int | None = None, debug: bool = False, 
     if threads is None and os.environ.get("VIPFLUID_THREADS"):
         threads = int(os.environ["VIPFLUID_THREADS"])
     kwargs = dict(default_fp=ti.f32, default_ip=ti.i32, debug=debug,
-                  log_level=ti.ERROR if quiet else ti.INFO, offline_cache=True)
+                  log_level=ti.ERROR if quiet else ti.INFO, offline_cache=True,
+                  offline_cache_max_size_of_files=cache_limit_bytes())
     if threads:
         kwargs["cpu_max_num_threads"] = int(threads)
     if os.environ.get("VIPFLUID_FAST_COMPILE", "") not in ("", "0"):
@@ -53,6 +54,26 @@ def init(arch: str = "cpu", *, threads: int | None = None, debug: bool = False, 
                 raise BackendError(f"arch: {arch} requested but not available on this machine")
             return _current
     raise BackendError(f"arch: {arch} requested but not available on this machine")
+
+
+CACHE_MB = 1024
+
+
+def cache_limit_bytes() -> int:
+    """Size cap of Taichi's offline kernel cache (bytes): ``VIPFLUID_CACHE_MB`` or 1024 MB.
+
+    Taichi's default, 100 MB with a least-recently-used clean-up of a quarter of the files each
+    time it is exceeded, is smaller than the kernels of the methods at a few n* and views (the
+    test suite writes about 100 MB): past it, every exit evicts kernels the next run compiles
+    again (docs/decisions/test-suite-time.md)."""
+    mb = os.environ.get("VIPFLUID_CACHE_MB", "")
+    try:
+        v = int(mb) if mb else CACHE_MB
+    except ValueError:
+        raise BackendError(f"VIPFLUID_CACHE_MB: expected a whole number of megabytes, got {mb!r}") from None
+    if v < 1:
+        raise BackendError(f"VIPFLUID_CACHE_MB: expected at least 1 MB, got {v}")
+    return v * 1024 * 1024
 
 
 def _short_debug_info() -> None:
