@@ -71,7 +71,7 @@ def main(argv=None) -> int:
                       + f"  particles {parts:.0f}", flush=True)
         per = [r for r in rows if r["tag"] == tag]
         (base / f"{tag}.json").write_text(json.dumps({"n_star": a.n_star, "overrides": over, "rows": per}, indent=1))
-    print(f"\n| tag | scene | seeds | PSNR@salient | PSNR@overall | SSIM-static | particles |\n|---|---|---:|---:|---:|---:|---:|")
+    print("\n| tag | scene | seeds | PSNR@salient | PSNR@overall | SSIM-static | particles |\n|---|---|---:|---:|---:|---:|---:|")
     for tag in dict.fromkeys(r["tag"] for r in rows):
         for sc in scenes:
             g = [r for r in rows if r["tag"] == tag and r["scene"] == sc]
