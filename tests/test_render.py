@@ -321,3 +321,39 @@ def test_golden_image(mode):
     # tolerant: other CPUs / LLVM versions may round differently near silhouettes
     assert d.mean() < 1.0, f"mean abs difference {d.mean():.2f}"
     assert np.mean(d.max(axis=2) > 24) < 0.01, "more than 1% of pixels differ by > 24"
+
+
+def test_a_renderer_made_after_another_is_collected_uploads_its_own_settings(monkeypatch):
+    """Renderers of one resolution share pixel buffers and skip uploading their static settings
+    when they uploaded last. That check was id(self): a renderer created after another one was
+    collected can take its id, and then drew with the colour map and environment of the one
+    before it (the golden scalar image after the level one failed in a fresh clone's suite).
+    Here every object has the same id, the worst case of that reuse."""
+    import vipfluid.render.renderer as R
+    Camera, Environment, Renderer, RenderSettings = _render_api()
+    cam, env = _blob_scene(160, 90)
+    x, rad, lev = _blob()
+    want = Renderer(cam, RenderSettings(mode="scalar", n_levels=4), env, share_buffers=False).render(
+        x, rad, level=lev, scalar=x[:, 1])
+    monkeypatch.setattr(R, "id", lambda obj: 1, raising=False)
+    a = Renderer(cam, RenderSettings(mode="level", n_levels=4), Environment())
+    a.render(x, rad, level=lev)
+    b = Renderer(cam, RenderSettings(mode="scalar", n_levels=4), env)
+    np.testing.assert_array_equal(b.render(x, rad, level=lev, scalar=x[:, 1]), want)
+
+
+def test_a_new_taichi_runtime_gets_new_pooled_buffers(monkeypatch):
+    """The shared buffers belong to one Taichi program; after a re-initialisation the pool must
+    hand out new ones even when the new program object has the old one's id (here every object
+    has the same id)."""
+    import vipfluid.render.renderer as R
+    from conftest import fresh_taichi
+    Camera, Environment, Renderer, RenderSettings = _render_api()
+    cam, env = _blob_scene(160, 90)
+    monkeypatch.setattr(R, "id", lambda obj: 1, raising=False)
+    old = Renderer(cam, RenderSettings(mode="depth"), env)._b
+    fresh_taichi()
+    new = Renderer(cam, RenderSettings(mode="depth"), env)
+    assert new._b is not old
+    x, rad, lev = _blob()
+    assert np.isfinite(new.render(x, rad, level=lev)).all()

@@ -10,6 +10,7 @@ particles than the capacity. Live counts are kernel arguments, so nothing recomp
 """
 from __future__ import annotations
 
+import itertools
 import time
 from dataclasses import dataclass
 
@@ -97,8 +98,8 @@ class _PixelBuffers:
         self.image = ti.field(i32, shape=(H, W * n_eyes))      # packed sRGB8: r | g<<8 | b<<16
         self.diffuse_fixed = ti.field(i32, shape=(H, W))      # diffuse coverage, fixed point
         self.dummy_mat = ti.Matrix.field(3, 3, f32, shape=1)   # ellipsoid args of the sphere path
-        self.owner = None                                       # id of the Renderer that uploaded
-        self.env_key = None                                     # (renderer id, camera) of env_depth/env_color
+        self.owner = None                                       # token of the Renderer that uploaded
+        self.env_key = None                                     # (renderer token, camera) of env_depth/env_color
 
 
 class _ParticleBuffers:
@@ -117,12 +118,23 @@ class _ParticleBuffers:
 _POOL: dict = {}
 
 
+_POOL_PROG: list = [None]      # the Taichi program the pooled fields belong to (held: see _pooled)
+
+
 def _pooled(key, make):
-    prog = id(ti.lang.impl.get_runtime().prog)     # a re-initialised Taichi invalidates fields
-    k = (prog,) + key
-    if k not in _POOL:
-        _POOL[k] = make()
-    return _POOL[k]
+    # A re-initialised Taichi invalidates every field: the pool is emptied when the program
+    # changes. The old program object is held until then, so a new one cannot take its id (an
+    # id-keyed pool handed a fresh runtime the fields of a destroyed one).
+    prog = ti.lang.impl.get_runtime().prog
+    if _POOL_PROG[0] is not prog:
+        _POOL.clear()
+        _POOL_PROG[0] = prog
+    if key not in _POOL:
+        _POOL[key] = make()
+    return _POOL[key]
+
+
+_TOKENS = itertools.count(1)
 
 
 def _round_capacity(n: int) -> int:
@@ -152,6 +164,10 @@ class Renderer:
         self.settings = settings or RenderSettings()
         self.environment = environment or Environment()
         self.share_buffers = bool(share_buffers)
+        # who last uploaded into shared buffers: a token unique for the process's lifetime, not
+        # id(self), which a renderer created after this one is collected can take (it then
+        # skipped its own upload and drew with this one's environment, shading and colour map)
+        self._token = next(_TOKENS)
         self.timings: dict[str, float] = {}
         self.n_eyes = 2 if self.settings.stereo else 1
         key = ("pixels", camera.height, camera.width, self.n_eyes)
@@ -183,7 +199,7 @@ class Renderer:
 
     def _upload_static(self) -> None:
         b = self._b
-        if b.owner == id(self):
+        if b.owner == self._token:
             return
         env, s = self.environment, self.settings
         L = np.asarray(env.light_dir, np.float64)
@@ -214,7 +230,7 @@ class Renderer:
         if s.mode == "scalar":
             from .colormap import colormap_lut
             b.lut.from_numpy(colormap_lut(s.colormap, linear=True, gamma=s.gamma))
-        b.owner = id(self)
+        b.owner = self._token
 
     # ------------------------------------------------------------------------------------------
     # inputs
@@ -370,7 +386,7 @@ class Renderer:
         # the environment (floor, sky, boxes) depends only on this renderer's static scene and
         # this eye's camera: drawn again only when either changed (or another renderer drew
         # into these buffers); a static camera draws it once
-        key = (id(self), uni.tobytes())
+        key = (self._token, uni.tobytes())
         if b.env_key != key:
             K._kernel_environment(b.cam, b.envp, b.boxes, b.env_depth, b.env_color, b.clip)
             b.env_key = key
