@@ -58,11 +58,9 @@ def main(argv=None) -> int:
         for sc in scenes:
             for seed in seeds:
                 d = base / f"{sc}-{a.n_star}-{seed}"
-                spec = {"config": cfg.model_dump(mode="json"), "scene": sc, "n_star": a.n_star, "seed": seed,
-                        "reference_dir": str(d / "hires")}
                 if not (d / "hires" / "result.json").exists():
-                    job.run({**spec, "method": "hires", "dir": str(d / "hires")})
-                r = job.run({**spec, "method": method, "dir": str(d / tag), **({"adaptivity": over} if over else {})})
+                    job.run(job.make_spec(cfg, sc, a.n_star, seed, "hires", d / "hires", d / "hires"))
+                r = job.run(job.make_spec(cfg, sc, a.n_star, seed, method, d / tag, d / "hires", adaptivity=over))
                 q = r["quality"]
                 parts = st.mean(row["particles"] for row in r["rows"])
                 rows.append({"tag": tag, "method": method, "scene": sc, "seed": seed, "particles": parts,

@@ -21,6 +21,7 @@ from pathlib import Path
 
 from ..config import ConfigError
 from .config import EvalConfig
+from .job import make_spec
 from .layout import job_dir
 
 Job = tuple[str, int, int, str]          # (scene, n*, seed, method)
@@ -40,8 +41,7 @@ def run_job(cfg: EvalConfig, out: Path, scene: str, n_star: int, seed: int, meth
         return False
     shutil.rmtree(d, ignore_errors=True)            # an interrupted job starts again
     d.mkdir(parents=True)
-    spec = {"config": cfg.model_dump(mode="json"), "scene": scene, "n_star": n_star, "seed": seed, "method": method,
-            "dir": str(d), "reference_dir": str(job_dir(out, scene, n_star, seed, "hires"))}
+    spec = make_spec(cfg, scene, n_star, seed, method, d, job_dir(out, scene, n_star, seed, "hires"))
     (d / "spec.json").write_text(json.dumps(spec, indent=2))
     log = d.parent / f"{method}.log"
     env = dict(os.environ)

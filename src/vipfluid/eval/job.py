@@ -69,6 +69,18 @@ def quality(ref: np.ndarray, img: np.ndarray, saliency: np.ndarray, gaze_px, fov
     return out
 
 
+def make_spec(cfg: EvalConfig, scene: str, n_star: int, seed: int, method: str, out_dir, reference_dir,
+              adaptivity: dict | None = None) -> dict:
+    """The job description :func:`run` reads: the evaluation's settings, the run, its output
+    directory and its HiRes reference's directory; ``adaptivity`` (optional) AdaptivityConfig
+    overrides of the adaptive run (benchmarks/quality.py; the harness sets none)."""
+    spec = {"config": cfg.model_dump(mode="json"), "scene": scene, "n_star": int(n_star), "seed": int(seed),
+            "method": method, "dir": str(out_dir), "reference_dir": str(reference_dir)}
+    if adaptivity:
+        spec["adaptivity"] = dict(adaptivity)
+    return spec
+
+
 def run(spec: dict) -> dict:
     from .. import backend
     from ..gaze import gaze_from_spec
@@ -90,8 +102,6 @@ def run(spec: dict) -> dict:
     if not is_ref:
         ck = np.load(ref_dir / "checkpoint.npz")
         capacity = int(len(ck["x"]) * 1.25) + 1024
-    # ``adaptivity``: AdaptivityConfig overrides of this job's run (benchmarks/quality.py; the
-    # harness sets none, so its runs keep the defaults)
     sim = Simulation(scene, n_star=n_star, method=method, seed=seed, arch=cfg.arch, gaze=cfg.gaze,
                      view_size=(W, H), temporal=cfg.temporal, capacity=capacity,
                      adaptivity=spec.get("adaptivity") if not is_ref else None)
