@@ -154,6 +154,31 @@ def test_events_leave_every_particle_reading_its_old_constraint():
     assert checked > 0
 
 
+def test_the_pre_pass_reuses_the_last_lists_only_while_they_hold():
+    """The adaptivity's density pre-pass takes the last substep's neighbour lists when no particle
+    was added, removed or reordered since (pbf.measure_density(reuse=True)): the same densities
+    as a fresh sort and build, and a fresh build whenever the particles changed."""
+    sim = _vip()
+    for _ in range(8):
+        sim.step()
+    s, p = sim.solver, sim.particles
+    rho0 = sim.table.rest_density
+    before = s.reused_lists
+    s.measure_density(reuse=True)
+    assert s.reused_lists == before + 1
+    light = dict(zip(p.pid.to_numpy()[:p.n].tolist(), s.rho.to_numpy()[:p.n] / rho0))
+    s.measure_density()                                     # sort + build at x
+    full = dict(zip(p.pid.to_numpy()[:p.n].tolist(), s.rho.to_numpy()[:p.n] / rho0))
+    assert light.keys() == full.keys()
+    assert max(abs(light[k] - full[k]) for k in full) < 1e-4
+    for change in (lambda: p.truncate(p.n - 1), lambda: p.grow(1), lambda: p.fields.permuted(p.n)):
+        s.measure_density()                                 # lists of the present particles
+        change()
+        k = s.reused_lists
+        s.measure_density(reuse=True)
+        assert s.reused_lists == k                          # refused: built again
+
+
 def test_no_event_raises_the_kinetic_energy(rng):
     t = LevelTable(4, R_STAR, 1000.0, 4.2)
     dx = float(t.spacing(1))

@@ -165,8 +165,23 @@ def _run(method, frames, temporal=None, n_star=250):
         n = sim.particles.n
         d = sim.particles.numpy()
         out.append((s, dict(sim.tsp.last) if sim.tsp else None, int(sim.solver.grid.n_nbr.to_numpy()[:n].sum()),
-                    {"pid": d["pid"], "level": d["level"], "active": sim.solver.active.to_numpy()[:n].copy()}))
+                    {"pid": d["pid"], "level": d["level"], "active": sim.solver.active.to_numpy()[:n].copy(),
+                     "reused": sim.solver.reused_lists}))
     return sim, out
+
+
+def test_the_pre_pass_reuses_lists_only_after_a_frame_that_solved_every_particle(runs):
+    """An unsolved particle gets no neighbour list (Alg. 3), so the adaptivity's density pre-pass
+    of the next frame must sort and build again (pbf.measure_density(reuse=True))."""
+    vip = [r[3] for r in runs["vip"][1]]
+    assert vip[-1]["reused"] - vip[0]["reused"] >= len(vip) - 3      # no emitter: nearly every frame
+    on = [r[3] for r in runs["on"][1]]
+    refused = 0
+    for a, b in zip(on, on[1:]):
+        if b["reused"] > a["reused"]:
+            assert a["active"].all()
+        refused += b["reused"] == a["reused"]
+    assert refused > 400
 
 
 def test_unsolved_particles_do_not_split_in_the_next_frame(runs):

@@ -226,9 +226,10 @@ class Simulation:
         lap = timer.lap
 
         blend = self.adapt.cfg.blend_time > 0
-        # fresh order, neighbour lists and densities: the churn gate's neighbours, f_T (Eq. 6)
-        # and, with blending, the constraint every particle reads before the events
-        self.solver.measure_density()
+        # neighbour lists and densities: the churn gate's neighbours, f_T (Eq. 6) and, with
+        # blending, the constraint every particle reads before the events; the last substep's
+        # lists where they still hold every particle in this order (pbf.measure_density)
+        self.solver.measure_density(reuse=True)
         if blend:
             self.solver.capture_reference(self.adapt.ref)
         lap("density")

@@ -269,13 +269,20 @@ class Particles:
         self.pid = ti.field(ti.i32, c)
         self._n = 0
         self.next_pid = 0
+        # bumped whenever the live set or its order changes (grow, truncate, set, any permutation
+        # of the registered fields): neighbour lists built at an epoch are valid while it lasts
+        self.epoch = 0
         self.fields = FieldRegistry(c)
+        self.fields.on_permute.append(self._bump)
         # written by split, merge and emission themselves; a merged particle keeps its owner's pid
         for name in ("x", "v", "m", "r", "h", "level", "pid"):
             self.fields.add(name, getattr(self, name), "particles", split=COMPUTED,
                             merge=KEEP if name == "pid" else COMPUTED, emit=COMPUTED, snapshot=True)
 
     # ------------------------------------------------------------------ the live count
+    def _bump(self, *_):
+        self.epoch += 1
+
     @property
     def n(self) -> int:
         """Live particles: slots 0..n-1."""
@@ -288,12 +295,16 @@ class Particles:
             raise ValueError(f"grow: {self._n} + {count} particles exceed the capacity {self.capacity}")
         self._n += count
         self.next_pid += count
+        if count:
+            self.epoch += 1
 
     def truncate(self, n: int) -> None:
         """The first ``n`` slots now hold every live particle (after a sink or a compaction)."""
         n = int(n)
         if not 0 <= n <= self._n:
             raise ValueError(f"truncate: expected 0 <= n <= {self._n}, got {n}")
+        if n != self._n:
+            self.epoch += 1
         self._n = n
 
     # ------------------------------------------------------------------ host access
@@ -319,6 +330,7 @@ class Particles:
         self.pid.from_numpy(full(np.arange(n, dtype=np.int32), np.int32))
         self._n = n
         self.next_pid = n
+        self.epoch += 1
 
     def numpy(self) -> dict[str, np.ndarray]:
         """Copies of the live particles, every field registered with ``snapshot``: x (n,3),

@@ -123,6 +123,10 @@ class PBFSolver:
         self.active = ti.field(ti.i32, c)
         self.active.fill(1)
         self.n_inactive = 0           # host count of inactive particles (0: plain PBF)
+        # the particles' epoch at the last neighbour-list build, if every particle got a list then
+        # (measure_density(reuse=True) takes those lists instead of building again)
+        self._lists_epoch = None
+        self.reused_lists = 0         # measure_density calls served by the last lists (tests, benchmarks)
         self.passive = None           # object with splat(n, ...) and a ti.func sample_confident(x, level, m_min)
         # h_i^a and h_i^-a of the pair support h_ij = h_i^(1-a) h_j^a (kernels.PAIR_EXP), per
         # particle after each sort: a pair needs two products, not a pow (benchmarks/NOTES.md §8)
@@ -196,6 +200,7 @@ class PBFSolver:
         n = n_alive
         self._tick("sort")
         max_nbr = self.grid.build(self.xp, p.h, n, self.active, self.hq, self.ihq)
+        self._lists_epoch = p.epoch if self.n_inactive == 0 else None
         self._tick("neighbours")
         n_solved = max(n - self.n_inactive, 1)
         rho0 = self.table.rest_density
@@ -229,11 +234,18 @@ class PBFSolver:
         self._tick("velocity")
         return SubstepStats(dt, it, err_mean, err_max, max_nbr, removed)
 
-    def measure_density(self, project: bool = True) -> None:
+    def measure_density(self, project: bool = True, reuse: bool = False) -> None:
         """Sort, neighbour lists and one density pass at the current positions (x* = x), every
         particle solved: fills ``rho`` (and the lists) for the particles in their new order.
         With ``project``, particles inside a solid (split children) are moved out first, at no
-        cost in velocity. Velocities are untouched."""
+        cost in velocity. Velocities are untouched.
+
+        ``reuse``: where no particle was added, removed or reordered since the last list build
+        and that build gave every particle its list (the last substep of a frame without
+        emission or unsolved particles), take those lists and the present order: no sort, no
+        build. The lists were built at that substep's predicted positions, within one substep's
+        corrections of x; a pair that closed in by more has W ~ 0 at the edge of the support
+        (measured, docs/decisions/adaptivity-prepass.md)."""
         p = self.p
         n = p.n
         if n == 0:
@@ -242,11 +254,18 @@ class PBFSolver:
         self._k_predict(n, 0.0, 0.0, 0.0, 0.0, 0, 1.0)       # x* = x, v unchanged, no sinks
         if project:
             self._k_project(n, self.b.n_planes, self.b.n_boxes)
+        if reuse and self._lists_epoch is not None and self._lists_epoch == p.epoch:
+            self.reused_lists += 1
+            self._k_lambda(n, self.table.rest_density, self.s_ref0, self.h0, self.cfg.relaxation, self.b.n_planes,
+                           self.b.n_boxes)
+            self._k_commit_positions(n)
+            return
         self.grid.sort(self.xp, self.alive, n, stable=self.stable_sort)
         for hook in self.reorder_hooks:
             hook(self.grid.order, n)
         self._reorder(n)
         self.grid.build(self.xp, p.h, n, None, self.hq, self.ihq)
+        self._lists_epoch = p.epoch
         self._k_lambda(n, self.table.rest_density, self.s_ref0, self.h0, self.cfg.relaxation, self.b.n_planes,
                        self.b.n_boxes)
         self._k_commit_positions(n)
