@@ -296,7 +296,7 @@ class Particles:
         self._n += count
         self.next_pid += count
         if count:
-            self.epoch += 1
+            self._bump()
 
     def truncate(self, n: int) -> None:
         """The first ``n`` slots now hold every live particle (after a sink or a compaction)."""
@@ -304,7 +304,7 @@ class Particles:
         if not 0 <= n <= self._n:
             raise ValueError(f"truncate: expected 0 <= n <= {self._n}, got {n}")
         if n != self._n:
-            self.epoch += 1
+            self._bump()
         self._n = n
 
     # ------------------------------------------------------------------ host access
@@ -330,7 +330,7 @@ class Particles:
         self.pid.from_numpy(full(np.arange(n, dtype=np.int32), np.int32))
         self._n = n
         self.next_pid = n
-        self.epoch += 1
+        self._bump()
 
     def numpy(self) -> dict[str, np.ndarray]:
         """Copies of the live particles, every field registered with ``snapshot``: x (n,3),

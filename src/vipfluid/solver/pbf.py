@@ -254,18 +254,15 @@ class PBFSolver:
         self._k_predict(n, 0.0, 0.0, 0.0, 0.0, 0, 1.0)       # x* = x, v unchanged, no sinks
         if project:
             self._k_project(n, self.b.n_planes, self.b.n_boxes)
-        if reuse and self._lists_epoch is not None and self._lists_epoch == p.epoch:
+        if reuse and self._lists_epoch == p.epoch:         # None (no complete lists) never equals it
             self.reused_lists += 1
-            self._k_lambda(n, self.table.rest_density, self.s_ref0, self.h0, self.cfg.relaxation, self.b.n_planes,
-                           self.b.n_boxes)
-            self._k_commit_positions(n)
-            return
-        self.grid.sort(self.xp, self.alive, n, stable=self.stable_sort)
-        for hook in self.reorder_hooks:
-            hook(self.grid.order, n)
-        self._reorder(n)
-        self.grid.build(self.xp, p.h, n, None, self.hq, self.ihq)
-        self._lists_epoch = p.epoch
+        else:
+            self.grid.sort(self.xp, self.alive, n, stable=self.stable_sort)
+            for hook in self.reorder_hooks:
+                hook(self.grid.order, n)
+            self._reorder(n)
+            self.grid.build(self.xp, p.h, n, None, self.hq, self.ihq)
+            self._lists_epoch = p.epoch
         self._k_lambda(n, self.table.rest_density, self.s_ref0, self.h0, self.cfg.relaxation, self.b.n_planes,
                        self.b.n_boxes)
         self._k_commit_positions(n)
