@@ -118,7 +118,7 @@ class _ParticleBuffers:
 _POOL: dict = {}
 
 
-_POOL_PROG: list = [None]      # the Taichi program the pooled fields belong to (held: see _pooled)
+_POOL_PROG = None      # the Taichi program the pooled fields belong to (held: see _pooled)
 
 
 def _pooled(key, make):
@@ -126,9 +126,10 @@ def _pooled(key, make):
     # changes. The old program object is held until then, so a new one cannot take its id (an
     # id-keyed pool handed a fresh runtime the fields of a destroyed one).
     prog = ti.lang.impl.get_runtime().prog
-    if _POOL_PROG[0] is not prog:
+    global _POOL_PROG
+    if _POOL_PROG is not prog:
         _POOL.clear()
-        _POOL_PROG[0] = prog
+        _POOL_PROG = prog
     if key not in _POOL:
         _POOL[key] = make()
     return _POOL[key]
