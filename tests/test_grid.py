@@ -41,6 +41,47 @@ def test_neighbours_equal_brute_force(mixed, rng):
     assert mx == max(len(r) for r in ref)
 
 
+@pytest.mark.parametrize("layout", ["sparse", "clustered", "none"])
+def test_a_sparse_coarsest_level_as_wide_support_keeps_the_lists_of_brute_force(layout, rng):
+    """Cells of level 2's support with level 3 as the grid's wide support (guard cells of 3):
+    the particles near a level-3 one scan wider, the others the smaller cells; every list
+    equals brute force, including near walls and corners (benchmarks/NOTES.md §17)."""
+    n = 2000
+    lo, hi = np.zeros(3), np.array([1.0, 0.6, 0.8])
+    x = rng.uniform(lo, hi, (n, 3))
+    x[:40] = np.clip(x[:40], lo, lo + 0.01)         # crowd a corner
+    lev = rng.integers(0, 3, n)
+    if layout == "sparse":
+        lev[rng.choice(n, 30, replace=False)] = 3
+    elif layout == "clustered":
+        near = np.linalg.norm(x - np.array([0.9, 0.5, 0.05]), axis=1) < 0.12
+        lev[near] = 3
+        lev[:5] = 3                                    # and some in the corner
+    h = 0.05 * 2.0 ** (lev / 3.0)
+    h32 = h.astype(np.float32)
+    pos = ti.Vector.field(3, ti.f32, n); pos.from_numpy(x.astype(np.float32))
+    hf = ti.field(ti.f32, n); hf.from_numpy(h32)
+    alive = ti.field(ti.i32, n); alive.fill(1)
+    h2 = float(0.05 * 2.0 ** (2 / 3))
+    g = NeighborGrid(lo, hi, cell_size_for(h2), n, 256, guard=3)
+    g.set_cell_size(cell_size_for(h2), wide=cell_size_for(float(h32.max())))
+    assert (g.wide > g.support) == (layout != "none")
+    g.sort(pos, alive, n)
+    order = g.order.to_numpy()[:n]
+    pos.from_numpy(x[order].astype(np.float32)); hf.from_numpy(h32[order])
+    g.build(pos, hf, n)
+    nn = g.n_nbr.to_numpy()[:n]; nb = g.nbr.to_numpy()[:n]
+    inv = np.empty(n, int); inv[order] = np.arange(n)
+    ref = brute_force_neighbors(x, h)
+    for i in range(n):
+        assert set(order[nb[inv[i], :nn[inv[i]]]].tolist()) == ref[i], i
+    if layout != "none":
+        marked = g.near_wide.to_numpy()[: g.ncells]
+        assert 0 < marked.mean() < 0.9          # only part of the domain scans wide
+    with pytest.raises(ValueError, match="wide support"):
+        g.set_cell_size(cell_size_for(h2), wide=2.0 * h2)
+
+
 def test_sort_is_stable_and_groups_cells(rng):
     n = 800
     lo, hi = np.zeros(3), np.ones(3)

@@ -135,6 +135,7 @@ def test_events_leave_every_particle_reading_its_old_constraint():
         pid0 = sim.particles.pid.to_numpy()[:n].copy()
         c0 = sim.solver.rho.to_numpy()[:n] / rho0 - 1 - sim.solver.rho_off.to_numpy()[:n]
         st = sim._adapt_frame()
+        sim.solver.measure_density()       # completes the events' blend (deferred to the next density pass)
         n1 = sim.particles.n
         pid1 = sim.particles.pid.to_numpy()[:n1]
         c1 = sim.solver.rho.to_numpy()[:n1] / rho0 - 1 - sim.solver.rho_off.to_numpy()[:n1]
@@ -151,6 +152,47 @@ def test_events_leave_every_particle_reading_its_old_constraint():
         sim._adapt_frame = lambda: {}
         sim.step()
         del sim._adapt_frame
+    assert checked > 0
+
+
+def test_the_deferred_blend_in_the_first_substep_matches_a_pass_of_its_own():
+    """After events the blend (δ_i from ρ at x) waits for the first substep, which measures ρ at x
+    on the lists it builds at x* (pbf.defer_blend): the offsets it leaves are those of a sort,
+    build and density pass of their own, decayed by one substep, for every particle by pid, and
+    the first λ reads them (docs/decisions/adaptivity-deferred-blend.md)."""
+    sims = [_vip(), _vip()]
+    for s in sims:
+        for _ in range(6):
+            s.step()
+    a, b = sims
+    checked = 0
+    for _ in range(6):
+        sta, stb = a._adapt_frame(), b._adapt_frame()
+        assert (sta["splits"], sta["merges"]) == (stb["splits"], stb["merges"])
+        if not (sta["splits"] or sta["merges"]):
+            for s in sims:
+                s._adapt_frame = lambda: {}
+                s.step()
+                del s._adapt_frame
+            continue
+        assert a.solver._pending_blend is not None
+        a.solver.measure_density()                       # the eager pass: completes the blend now
+        assert a.solver._pending_blend is None
+        n = a.particles.n
+        eager = dict(zip(a.particles.pid.to_numpy()[:n].tolist(), a.solver.rho_off.to_numpy()[:n]))
+        dt = 1e-3
+        decay = float(np.exp(-dt / b.solver.blend_time))
+        k = b.solver.deferred_blends
+        b.solver.substep(dt)
+        assert b.solver.deferred_blends == k + 1 and b.solver._pending_blend is None
+        n = b.particles.n
+        deferred = dict(zip(b.particles.pid.to_numpy()[:n].tolist(), b.solver.rho_off.to_numpy()[:n]))
+        assert deferred.keys() == eager.keys()
+        err = max(abs(deferred[p] - eager[p] * decay) for p in eager)
+        assert err < 2e-3, err
+        assert max(abs(v) for v in eager.values()) > 1e-3     # the events did leave offsets
+        checked += 1
+        break                          # (the two runs differ in their bits from here)
     assert checked > 0
 
 

@@ -248,13 +248,12 @@ class Simulation:
         lap("split_merge")
         per = list(st["particles_per_level"])
         present = [l for l, c in enumerate(per) if c > 0] or [0]
-        self.solver.set_level_range(min(present), max(present))
+        self.solver.set_level_range(min(present), max(present), counts=per)
         self.saliency.set_level_range(min(present), max(present))
         if st["splits"] or st["merges"]:
-            if blend:   # events neutral: each particle reads its old constraint (pbf.py, δ)
-                self.solver.measure_density()
-                self.solver.blend_from_reference(self.adapt.ref)
-                self.solver.boost_new(self.adapt.since_change, self.adapt.cfg.blend_xsph)
+            if blend:   # events neutral: each particle reads its old constraint (pbf.py, δ),
+                # from the densities the first substep measures on its own lists (defer_blend)
+                self.solver.defer_blend(self.adapt.ref, self.adapt.since_change, self.adapt.cfg.blend_xsph)
             else:       # Alg. 1-2 as printed: position-only relaxation
                 out["relax_error"] = self.solver.relax(self.cfg.relax_iterations)
         lap("relax")

@@ -54,11 +54,15 @@ def row_gap2(fy: ti.f32, fz: ti.f32, iy: ti.i32, iz: ti.i32, dy: ti.template(), 
 @ti.data_oriented
 class NeighborGrid:
     def __init__(self, lo, hi, cell_size: float, capacity: int, max_neighbors: int, reach: int = 2,
-                 min_cell_size: float | None = None):
+                 min_cell_size: float | None = None, guard: int | None = None):
         """``cell_size``: the largest support radius now; ``min_cell_size``: the smallest it may
         ever be set to (the cell arrays are allocated once, for that size: Taichi kernels keep
-        the fields they were compiled with, so reallocating later would leave them stale)."""
+        the fields they were compiled with, so reallocating later would leave them stale).
+        ``guard`` (>= reach, default reach): cells of margin on every side; with guard > reach
+        the grid can serve a few particles of a support wider than its cells' (``set_cell_size``'s
+        ``wide``, up to guard / reach times the cells' support)."""
         self.reach = int(reach)  # cells per support radius: a query scans (2 reach + 1)^2 rows
+        self.guard = max(int(guard or reach), self.reach)
         self.capacity = int(capacity)
         self.max_neighbors = int(max_neighbors)
         self._all = None                          # all-ones mask for build() without one
@@ -78,16 +82,23 @@ class NeighborGrid:
         self.overflow = ti.field(ti.i32, ())     # largest neighbour count seen (incl. dropped)
         self._alloc_cells()
 
-    def set_cell_size(self, cell_size: float) -> None:
-        """Choose the cell size (>= the largest support radius present, >= ``min_cell_size``)."""
+    def set_cell_size(self, cell_size: float, wide: float | None = None) -> None:
+        """Choose the cell size (>= the largest support radius of most particles, >=
+        ``min_cell_size``). ``wide``: the largest support present where it exceeds ``cell_size``
+        (a sparse coarsest level): the particles within reach of one scan ``guard`` cells with
+        that support, every other particle ``reach`` cells (``build``; the same lists)."""
         if cell_size < self.min_cell_size * (1 - 1e-9):
             raise ValueError(f"cell size {cell_size} is below the allocated minimum {self.min_cell_size}")
+        wide = float(wide) if wide is not None and wide > cell_size else float(cell_size)
+        if wide > cell_size * self.guard / self.reach * (1 + 1e-9):
+            raise ValueError(f"wide support {wide} exceeds {self.guard}/{self.reach} of the cells' {cell_size}")
         ext = self.hi - self.lo
         self.support = float(cell_size)
+        self.wide = wide
         self.cell_size = float(cell_size) / self.reach
-        dims = np.maximum(np.ceil(ext / self.cell_size).astype(int), 1) + 2 * self.reach  # guard cells
+        dims = np.maximum(np.ceil(ext / self.cell_size).astype(int), 1) + 2 * self.guard  # guard cells
         self.dims = tuple(int(d) for d in dims)
-        self.origin = self.lo - self.reach * self.cell_size
+        self.origin = self.lo - self.guard * self.cell_size
         self.ncells = int(np.prod(self.dims))
         assert self.ncells + 1 <= getattr(self, "_cell_cap", self.ncells + 1)
 
@@ -97,6 +108,8 @@ class NeighborGrid:
         self.count = self._scan.count      # particles per cell
         self.start = self._scan.offset     # first sorted index of each cell (exclusive scan)
         self.cursor = ti.field(ti.i32, cap)
+        # cells within reach of a particle of the wide support (set_cell_size(wide=...))
+        self.near_wide = ti.field(ti.i32, cap) if self.guard > self.reach else None
 
     # ------------------------------------------------------------------ sort
     def sort(self, pos, alive, n: int, stable: bool = True) -> int:
@@ -164,10 +177,15 @@ class NeighborGrid:
         list but are still found as neighbours: Alg. 3's inactive particles).
 
         Requires ``pos`` sorted by the last :meth:`sort` (i.e. after the gather) and
-        ``h.max() <= cell_size``. ``hq`` / ``ihq``: h^a and h^-a per particle (a =
-        kernels.PAIR_EXP; the solver keeps them), so a mixed pair's reach costs two products,
-        not a pow; computed here when not given. Returns the largest neighbour count
-        (> max_neighbors means some neighbours were dropped).
+        ``h.max()`` <= the support set by :meth:`set_cell_size` (its ``wide`` one where given).
+        ``hq`` / ``ihq``: h^a and h^-a per particle (a = kernels.PAIR_EXP; the solver keeps them),
+        so a mixed pair's reach costs two products, not a pow; computed here when not given.
+        Returns the largest neighbour count (> max_neighbors means some neighbours were dropped).
+
+        With a wide support, the cells within reach of a particle of support above the cells'
+        are marked first; a particle in a marked cell scans ``guard`` cells each side with the
+        wide support, every other one ``reach`` cells with the cells' support: no particle of
+        the wide support is within its reach (benchmarks/NOTES.md §17).
         """
         o = self.origin.astype(np.float32)
         nx, ny, nz = self.dims
@@ -183,7 +201,12 @@ class NeighborGrid:
                 self._ihq = ti.field(ti.f32, self.capacity)
             self._k_hpow(h, n)
             hq, ihq = self._hq, self._ihq
-        self._k_build(pos, h, hq, ihq, active, n, o[0], o[1], o[2], 1.0 / self.cell_size, nx, ny, nz)
+        wide = int(self.wide > self.support * (1 + 1e-9))
+        if wide:
+            self._k_mark_wide(pos, h, n, o[0], o[1], o[2], 1.0 / self.cell_size, nx, ny, nz, self.ncells,
+                              self.support * (1 + 1e-6))
+        self._k_build(pos, h, hq, ihq, active, n, o[0], o[1], o[2], 1.0 / self.cell_size, nx, ny, nz, wide,
+                      self.wide)
         self._k_max_raw(n, (n + SCAN_BLOCK - 1) // SCAN_BLOCK)
         return int(self.overflow[None])
 
@@ -195,41 +218,109 @@ class NeighborGrid:
             self._ihq[i] = 1.0 / q
 
     @ti.kernel
-    def _k_build(self, pos: ti.template(), h: ti.template(), hq: ti.template(), ihq: ti.template(),
-                 active: ti.template(), n: ti.i32, ox: ti.f32,
-                 oy: ti.f32, oz: ti.f32, inv: ti.f32, nx: ti.i32, ny: ti.i32, nz: ti.i32):
-        K = ti.static(self.max_neighbors)
-        R = ti.static(self.reach)
-        cs = 1.0 / inv
-        hmax = cs * R
+    def _k_mark_wide(self, pos: ti.template(), h: ti.template(), n: ti.i32, ox: ti.f32, oy: ti.f32, oz: ti.f32,
+                     inv: ti.f32, nx: ti.i32, ny: ti.i32, nz: ti.i32, ncells: ti.i32, h_cells: ti.f32):
+        for c in range(ncells):
+            self.near_wide[c] = 0
         for i in range(n):
-            p = pos[i]
             hi = h[i]
-            fx, fy, fz, ix, iy, iz = query_cell(p, ox, oy, oz, inv, R, nx, ny, nz)
-            # the farthest any j can reach i: its pair reach with the largest support the
-            # cells allow (monotone in h_j), so a fine particle among coarse ones scans only
-            # the rows and cells within that, not within h_max (benchmarks/NOTES.md §8)
-            ri = hi
-            if hmax > hi:
-                ri = pair_reach_ti(hi, hmax)
-            ri2 = ri * ri
-            xlo = ti.max(ti.cast(ti.floor(fx - ri * inv), ti.i32), ix - R)
-            xhi = ti.min(ti.cast(ti.floor(fx + ri * inv), ti.i32), ix + R)
-            hqi = hq[i]
-            ihqi = ihq[i]
-            cnt = 0
-            on = active[i] != 0
-            for dz, dy in ti.static(ti.ndrange((-R, R + 1), (-R, R + 1))):
-                # skip rows that lie entirely beyond i's largest reach
-                if on and row_gap2(fy, fz, iy, iz, dy, dz, cs) < ri2:
-                    row = ((iz + dz) * ny + (iy + dy)) * nx
+            if hi > h_cells:
+                # every j a pair reach of i finds lies within h_i of it (pair reach <= max(h_i, h_j))
+                p = pos[i]
+                r = hi * (1.0 + 1e-5)
+                x0 = ti.max(ti.cast(ti.floor((p[0] - r - ox) * inv), ti.i32), 0)
+                x1 = ti.min(ti.cast(ti.floor((p[0] + r - ox) * inv), ti.i32), nx - 1)
+                y0 = ti.max(ti.cast(ti.floor((p[1] - r - oy) * inv), ti.i32), 0)
+                y1 = ti.min(ti.cast(ti.floor((p[1] + r - oy) * inv), ti.i32), ny - 1)
+                z0 = ti.max(ti.cast(ti.floor((p[2] - r - oz) * inv), ti.i32), 0)
+                z1 = ti.min(ti.cast(ti.floor((p[2] + r - oz) * inv), ti.i32), nz - 1)
+                fx = (p[0] - ox) * inv
+                fy = (p[1] - oy) * inv
+                fz = (p[2] - oz) * inv
+                rc2 = (r * inv) * (r * inv)
+                for cz in range(z0, z1 + 1):
+                    gz = ti.max(ti.max(cz - fz, fz - (cz + 1)), 0.0)
+                    for cy in range(y0, y1 + 1):
+                        gy = ti.max(ti.max(cy - fy, fy - (cy + 1)), 0.0)
+                        for cx in range(x0, x1 + 1):
+                            gx = ti.max(ti.max(cx - fx, fx - (cx + 1)), 0.0)
+                            if gx * gx + gy * gy + gz * gz < rc2:    # the cells the sphere touches
+                                self.near_wide[(cz * ny + cy) * nx + cx] = 1
+
+    @ti.func
+    def _scan_rows(self, i, p, hi, hmax, pos: ti.template(), h: ti.template(), hq: ti.template(), ihq: ti.template(),
+              ox, oy, oz, inv, nx, ny, nz, R: ti.template()):
+        """i's neighbours from the (2R + 1)^2 rows around it, for supports up to ``hmax``
+        (<= R cells); returns the count (entries beyond max_neighbors dropped)."""
+        K = ti.static(self.max_neighbors)
+        cs = 1.0 / inv
+        fx, fy, fz, ix, iy, iz = query_cell(p, ox, oy, oz, inv, R, nx, ny, nz)
+        # the farthest any j can reach i: its pair reach with the largest support the
+        # cells allow (monotone in h_j), so a fine particle among coarse ones scans only
+        # the rows and cells within that, not within h_max (benchmarks/NOTES.md §8)
+        ri = hi
+        if hmax > hi:
+            ri = pair_reach_ti(hi, hmax)
+        ri2 = ri * ri
+        xlo = ti.max(ti.cast(ti.floor(fx - ri * inv), ti.i32), ix - R)
+        xhi = ti.min(ti.cast(ti.floor(fx + ri * inv), ti.i32), ix + R)
+        hqi = hq[i]
+        ihqi = ihq[i]
+        cnt = 0
+        for dz, dy in ti.static(ti.ndrange((-R, R + 1), (-R, R + 1))):
+            # skip rows that lie entirely beyond i's largest reach
+            if row_gap2(fy, fz, iy, iz, dy, dz, cs) < ri2:
+                row = ((iz + dz) * ny + (iy + dy)) * nx
+                for j in range(self.start[row + xlo], self.start[row + xhi + 1]):
+                    if j != i:
+                        d = p - pos[j]
+                        d2 = d.dot(d)
+                        if d2 < ri2:
+                            hj = h[j]
+                            hij = hi                  # pair_reach_ti without its pow
+                            if hj > hi:
+                                hij = hj * hqi * ihq[j]
+                            elif hj < hi:
+                                hij = hi * hq[j] * ihqi
+                            if d2 < hij * hij:
+                                if cnt < K:
+                                    self.nbr[i, cnt] = j
+                                cnt += 1
+        return cnt
+
+    @ti.func
+    def _scan_rows_wide(self, i, p, hi, hmax, pos: ti.template(), h: ti.template(), hq: ti.template(),
+                        ihq: ti.template(), ox, oy, oz, inv, nx, ny, nz):
+        """:meth:`_scan_rows` over ``guard`` cells each side, with runtime row loops (few
+        particles take it; unrolled, its 49 rows would only lengthen the compile)."""
+        G = ti.static(self.guard)
+        K = ti.static(self.max_neighbors)
+        cs = 1.0 / inv
+        fx, fy, fz, ix, iy, iz = query_cell(p, ox, oy, oz, inv, G, nx, ny, nz)
+        ri = hi
+        if hmax > hi:
+            ri = pair_reach_ti(hi, hmax)
+        ri2 = ri * ri
+        xlo = ti.max(ti.cast(ti.floor(fx - ri * inv), ti.i32), ix - G)
+        xhi = ti.min(ti.cast(ti.floor(fx + ri * inv), ti.i32), ix + G)
+        hqi = hq[i]
+        ihqi = ihq[i]
+        cnt = 0
+        for dz in range(-G, G + 1):
+            cz = iz + dz
+            gz = ti.max(ti.max(cz - fz, fz - (cz + 1)), 0.0) * cs
+            for dy in range(-G, G + 1):
+                cy = iy + dy
+                gy = ti.max(ti.max(cy - fy, fy - (cy + 1)), 0.0) * cs
+                if gy * gy + gz * gz < ri2:
+                    row = (cz * ny + cy) * nx
                     for j in range(self.start[row + xlo], self.start[row + xhi + 1]):
                         if j != i:
                             d = p - pos[j]
                             d2 = d.dot(d)
                             if d2 < ri2:
                                 hj = h[j]
-                                hij = hi                  # pair_reach_ti without its pow
+                                hij = hi
                                 if hj > hi:
                                     hij = hj * hqi * ihq[j]
                                 elif hj < hi:
@@ -238,7 +329,34 @@ class NeighborGrid:
                                     if cnt < K:
                                         self.nbr[i, cnt] = j
                                     cnt += 1
-            self.n_nbr[i] = ti.min(cnt, K)
+        return cnt
+
+    @ti.kernel
+    def _k_build(self, pos: ti.template(), h: ti.template(), hq: ti.template(), ihq: ti.template(),
+                 active: ti.template(), n: ti.i32, ox: ti.f32,
+                 oy: ti.f32, oz: ti.f32, inv: ti.f32, nx: ti.i32, ny: ti.i32, nz: ti.i32, wide: ti.i32,
+                 h_wide: ti.f32):
+        R = ti.static(self.reach)
+        G = ti.static(self.guard)
+        hmax = R / inv
+        for i in range(n):
+            cnt = 0
+            if active[i] != 0:
+                p = pos[i]
+                hi = h[i]
+                near = 0
+                if ti.static(G > R):
+                    if wide != 0:
+                        cx = ti.min(ti.max(ti.cast(ti.floor((p[0] - ox) * inv), ti.i32), 0), nx - 1)
+                        cy = ti.min(ti.max(ti.cast(ti.floor((p[1] - oy) * inv), ti.i32), 0), ny - 1)
+                        cz = ti.min(ti.max(ti.cast(ti.floor((p[2] - oz) * inv), ti.i32), 0), nz - 1)
+                        near = self.near_wide[(cz * ny + cy) * nx + cx]
+                if near == 0:
+                    cnt = self._scan_rows(i, p, hi, hmax, pos, h, hq, ihq, ox, oy, oz, inv, nx, ny, nz, R)
+                else:
+                    if ti.static(G > R):
+                        cnt = self._scan_rows_wide(i, p, hi, h_wide, pos, h, hq, ihq, ox, oy, oz, inv, nx, ny, nz)
+            self.n_nbr[i] = ti.min(cnt, self.max_neighbors)
             self.n_raw[i] = cnt
 
     @ti.kernel

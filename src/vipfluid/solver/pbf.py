@@ -43,6 +43,9 @@ from .particles import COPY, IGNORE, KEEP, MASS, LevelTable, Particles
 
 RED_BLOCK = 1024
 MAX_SINKS = 32
+# the coarsest level present becomes the neighbour grid's wide support (cells of the next
+# level's) when it holds at most this share of the particles (set_level_range; NOTES.md §17)
+WIDE_FRACTION = 0.05
 MAX_DISC = 8192
 # Alg. 3 l. 15: a grid cell's velocity counts fully for an unsolved particle once the cell holds this
 # many of its level's particle masses of solved particles (temporal/grids.py sample_confident)
@@ -127,6 +130,10 @@ class PBFSolver:
         # (measure_density(reuse=True) takes those lists instead of building again)
         self._lists_epoch = None
         self.reused_lists = 0         # measure_density calls served by the last lists (tests, benchmarks)
+        # an adaptivity event's blend waiting for the next density pass at x (defer_blend): the
+        # reference field, the since-change field and the XSPH boost of the new particles
+        self._pending_blend = None
+        self.deferred_blends = 0      # blends completed inside a substep (tests, benchmarks)
         self.passive = None           # object with splat(n, ...) and a ti.func sample_confident(x, level, m_min)
         # h_i^a and h_i^-a of the pair support h_ij = h_i^(1-a) h_j^a (kernels.PAIR_EXP), per
         # particle after each sort: a pair needs two products, not a pow (benchmarks/NOTES.md §8)
@@ -163,16 +170,30 @@ class PBFSolver:
         self.lam_ref0 = 1.0 / self.s_ref0
         lo_l, hi_l = level_range or (0, table.n_levels - 1)
         h_max = float(table.support(hi_l))
+        # one guard cell more than the reach: a sparse coarsest level is served as the grid's
+        # wide support (set_level_range), its neighbours scanning one more cell each side
         self.grid = NeighborGrid(boundary.domain_lo, boundary.domain_hi, cell_size_for(h_max), c, cfg.max_neighbors,
-                                 min_cell_size=cell_size_for(float(table.support(lo_l))))
+                                 min_cell_size=cell_size_for(float(table.support(lo_l))), guard=3)
         self.levels_present = (lo_l, hi_l)
+        self._alloc_lo = lo_l
         self.g = np.asarray(cfg.gravity, np.float32)
         self._scorr_n = int(cfg.scorr_n)  # compile-time power
 
-    def set_level_range(self, lo: int, hi: int) -> None:
-        """Tell the grid which levels exist, so its cells fit the largest support present."""
-        self.levels_present = (int(lo), int(hi))
-        self.grid.set_cell_size(cell_size_for(float(self.table.support(hi))))
+    def set_level_range(self, lo: int, hi: int, counts=None) -> None:
+        """Tell the grid which levels exist, so its cells fit the largest support present.
+
+        ``counts`` (particles per level): where the coarsest level present holds at most
+        ``WIDE_FRACTION`` of the particles, the cells fit the next level's support and the
+        coarsest one is the grid's wide support (grid.set_cell_size): the particles away from
+        it scan the smaller cells. The lists are the same either way (benchmarks/NOTES.md §17)."""
+        lo, hi = int(lo), int(hi)
+        self.levels_present = (lo, hi)
+        h_hi = float(self.table.support(hi))
+        if (counts is not None and hi > lo and hi - 1 >= self._alloc_lo
+                and counts[hi] <= WIDE_FRACTION * max(sum(counts), 1)):
+            self.grid.set_cell_size(cell_size_for(float(self.table.support(hi - 1))), wide=cell_size_for(h_hi))
+        else:
+            self.grid.set_cell_size(cell_size_for(h_hi))
 
     # ================================================================== host step
     def _tick(self, name: str) -> None:
@@ -190,7 +211,11 @@ class PBFSolver:
             ti.sync()
             self._t = time.perf_counter()
         decay = float(np.exp(-dt / self.blend_time)) if self.blend_time > 0 else 0.0
-        self._k_predict(n, dt, g[0], g[1], g[2], self.n_sinks, decay)
+        pending = self._pending_blend
+        # a pending blend (defer_blend) compares densities at x with the references of the same
+        # particles: the sinks take theirs one substep later, or the blend would fill the holes
+        # they leave with a density that pushes (docs/decisions/adaptivity-deferred-blend.md)
+        self._k_predict(n, dt, g[0], g[1], g[2], self.n_sinks if pending is None else 0, decay)
         n_alive = self.grid.sort(self.xp, self.alive, n, stable=self.stable_sort)
         for hook in self.reorder_hooks:   # unregistered per-particle state owned elsewhere
             hook(self.grid.order, n)
@@ -199,9 +224,19 @@ class PBFSolver:
         p.truncate(n_alive)     # the sort put the removed particles after the live ones
         n = n_alive
         self._tick("sort")
-        max_nbr = self.grid.build(self.xp, p.h, n, self.active, self.hq, self.ihq)
-        self._lists_epoch = p.epoch if self.n_inactive == 0 else None
+        # a pending blend needs every particle's density at x, the unsolved ones' too (Alg. 3)
+        max_nbr = self.grid.build(self.xp, p.h, n, self.active if pending is None else None, self.hq, self.ihq)
+        self._lists_epoch = p.epoch if (self.n_inactive == 0 or pending is not None) else None
         self._tick("neighbours")
+        if pending is not None:
+            # the post-event density pass of defer_blend, on this substep's lists: ρ at the
+            # positions x of the events' state (the lists were built at x* = x + dt v; a pair
+            # that opened by more than one substep's motion sits at the edge of the support,
+            # docs/decisions/adaptivity-deferred-blend.md), then δ, decayed as predict would have
+            self._k_density_x(n, self.table.rest_density, self.b.n_planes, self.b.n_boxes)
+            self._finish_blend(decay)
+            self.deferred_blends += 1
+            self._tick("blend")
         n_solved = max(n - self.n_inactive, 1)
         rho0 = self.table.rest_density
         it = 0
@@ -254,7 +289,9 @@ class PBFSolver:
         self._k_predict(n, 0.0, 0.0, 0.0, 0.0, 0, 1.0)       # x* = x, v unchanged, no sinks
         if project:
             self._k_project(n, self.b.n_planes, self.b.n_boxes)
-        if reuse and self._lists_epoch == p.epoch:         # None (no complete lists) never equals it
+        if reuse and self._lists_epoch == p.epoch and self._pending_blend is None:
+            # (None, no complete lists, never equals the epoch; a pending blend comes after events,
+            # which always change the epoch)
             self.reused_lists += 1
         else:
             self.grid.sort(self.xp, self.alive, n, stable=self.stable_sort)
@@ -266,6 +303,54 @@ class PBFSolver:
         self._k_lambda(n, self.table.rest_density, self.s_ref0, self.h0, self.cfg.relaxation, self.b.n_planes,
                        self.b.n_boxes)
         self._k_commit_positions(n)
+        if self._pending_blend is not None:      # the events' densities are these: blend now
+            self._finish_blend(1.0)
+
+    def defer_blend(self, ref, since_change, boost: float) -> None:
+        """After an adaptivity event: :meth:`blend_from_reference` and :meth:`boost_new`, done by
+        the next density pass at x instead of a sort, build and density pass of their own. The
+        next :meth:`substep` computes ρ at x on its own lists (built at x*) before its first λ;
+        :meth:`measure_density` also completes it. Particles inside a solid (split children) are
+        moved out now, as :meth:`measure_density` would (docs/decisions/adaptivity-deferred-blend.md)."""
+        n = self.p.n
+        if n:
+            self._k_predict(n, 0.0, 0.0, 0.0, 0.0, 0, 1.0)       # x* = x, v unchanged, no sinks
+            self._k_project(n, self.b.n_planes, self.b.n_boxes)
+            self._k_commit_positions(n)
+        self._pending_blend = (ref, since_change, float(boost))
+
+    def _finish_blend(self, decay: float) -> None:
+        ref, since_change, boost = self._pending_blend
+        self._pending_blend = None
+        self._k_blend_new(self.p.n, 1.0 / self.table.rest_density, ref, since_change, boost, decay)
+
+    @ti.kernel
+    def _k_blend_new(self, n: ti.i32, inv_rho0: ti.f32, ref: ti.template(), since_change: ti.template(),
+                     boost: ti.f32, decay: ti.f32):
+        # blend_from_reference + boost_new in one pass, times the decay of the substep they precede
+        for i in range(n):
+            self.rho_off[i] = (self.rho[i] * inv_rho0 - 1.0 - ref[i]) * decay
+            if since_change[i] == 0:
+                self.xsph_boost[i] = boost * decay
+
+    @ti.kernel
+    def _k_density_x(self, n: ti.i32, rho0: ti.f32, n_planes: ti.i32, n_boxes: ti.i32):
+        # the density part of _k_lambda at the positions x (not x*), every particle
+        for i in range(n):
+            xi = self.p.x[i]
+            hi = self.p.h[i]
+            ihi = 1.0 / hi
+            hqi = self.hq[i]
+            rho = self.p.m[i] * CUBIC * ihi * ihi * ihi
+            for k in range(self.grid.n_nbr[i]):
+                j = self.grid.nbr[i, k]
+                d = xi - self.p.x[j]
+                r2 = d.dot(d)
+                ih = density_pair_ih_q(hi, ihi, self.p.h[j], hqi, self.ihq[j])
+                w, _gw = density_terms_ti(d, r2, ih)
+                rho += self.p.m[j] * w
+            rb, _gb = self.b.density(xi, hi, rho0, n_planes, n_boxes)
+            self.rho[i] = rho + rb
 
     def capture_reference(self, ref) -> None:
         """ref_i = ρ_i/ρ0 - 1 - δ_i: the constraint each particle reads now (before an event;
@@ -681,6 +766,9 @@ class PBFSolver:
         if p.n + count > p.capacity:
             raise ValueError(f"emit: {p.n} + {count} particles exceed the capacity {p.capacity}")
         p.fields.freeze("solver emit")
+        lo_p, hi_p = self.levels_present
+        if not lo_p <= level <= hi_p:         # a level the grid's cells were not set for
+            self.set_level_range(min(lo_p, level), max(hi_p, level))
         c = np.asarray(center, np.float32); v = np.asarray(velocity, np.float32)
         self._k_emit(p.n, count, disc_offset, p.next_pid, c[0], c[1], c[2], v[0], v[1], v[2],
                      float(t.mass(level)), float(t.radius(level)), float(t.support(level)), int(level))
