@@ -70,8 +70,8 @@ class NeighborGrid:
         self.lo = np.asarray(lo, dtype=np.float64)
         self.hi = np.asarray(hi, dtype=np.float64)
         self.min_cell_size = float(min(cell_size, min_cell_size or cell_size))
-        self.set_cell_size(self.min_cell_size)
-        self._cell_cap = self.ncells + 1
+        self.set_cell_size(self.min_cell_size, wide=self.min_cell_size * self.guard / self.reach)
+        self._cell_cap = self.ncells + 1       # room for the guard cells of a wide support
         self.set_cell_size(cell_size)
         c = self.capacity
         self.cell = ti.field(ti.i32, c)          # cell id per particle (ncells = removed)
@@ -96,9 +96,13 @@ class NeighborGrid:
         self.support = float(cell_size)
         self.wide = wide
         self.cell_size = float(cell_size) / self.reach
-        dims = np.maximum(np.ceil(ext / self.cell_size).astype(int), 1) + 2 * self.guard  # guard cells
+        # guard cells: ``guard`` only while a wide support needs them (the allocation allows
+        # for them always); otherwise ``reach``, so that a grid without one puts every particle
+        # in the cell it always did (the same float32 cell coordinates: HiRes's bits unchanged)
+        g = self.guard if wide > cell_size else self.reach
+        dims = np.maximum(np.ceil(ext / self.cell_size).astype(int), 1) + 2 * g
         self.dims = tuple(int(d) for d in dims)
-        self.origin = self.lo - self.guard * self.cell_size
+        self.origin = self.lo - g * self.cell_size
         self.ncells = int(np.prod(self.dims))
         assert self.ncells + 1 <= getattr(self, "_cell_cap", self.ncells + 1)
 
