@@ -252,11 +252,34 @@ class NeighborGrid:
                                 self.near_wide[(cz * ny + cy) * nx + cx] = 1
 
     @ti.func
+    def _scan_range(self, i, p, hi, hqi, ihqi, ri2, j0, j1, cnt, pos: ti.template(), h: ti.template(),
+                    hq: ti.template(), ihq: ti.template()):
+        """Append to i's list the j in sorted slots [j0, j1) within their pair reach; returns the
+        count so far (entries beyond max_neighbors counted, not stored)."""
+        K = ti.static(self.max_neighbors)
+        c = cnt
+        for j in range(j0, j1):
+            if j != i:
+                d = p - pos[j]
+                d2 = d.dot(d)
+                if d2 < ri2:
+                    hj = h[j]
+                    hij = hi                  # pair_reach_ti without its pow
+                    if hj > hi:
+                        hij = hj * hqi * ihq[j]
+                    elif hj < hi:
+                        hij = hi * hq[j] * ihqi
+                    if d2 < hij * hij:
+                        if c < K:
+                            self.nbr[i, c] = j
+                        c += 1
+        return c
+
+    @ti.func
     def _scan_rows(self, i, p, hi, hmax, pos: ti.template(), h: ti.template(), hq: ti.template(), ihq: ti.template(),
               ox, oy, oz, inv, nx, ny, nz, R: ti.template()):
         """i's neighbours from the (2R + 1)^2 rows around it, for supports up to ``hmax``
         (<= R cells); returns the count (entries beyond max_neighbors dropped)."""
-        K = ti.static(self.max_neighbors)
         cs = 1.0 / inv
         fx, fy, fz, ix, iy, iz = query_cell(p, ox, oy, oz, inv, R, nx, ny, nz)
         # the farthest any j can reach i: its pair reach with the largest support the
@@ -275,21 +298,8 @@ class NeighborGrid:
             # skip rows that lie entirely beyond i's largest reach
             if row_gap2(fy, fz, iy, iz, dy, dz, cs) < ri2:
                 row = ((iz + dz) * ny + (iy + dy)) * nx
-                for j in range(self.start[row + xlo], self.start[row + xhi + 1]):
-                    if j != i:
-                        d = p - pos[j]
-                        d2 = d.dot(d)
-                        if d2 < ri2:
-                            hj = h[j]
-                            hij = hi                  # pair_reach_ti without its pow
-                            if hj > hi:
-                                hij = hj * hqi * ihq[j]
-                            elif hj < hi:
-                                hij = hi * hq[j] * ihqi
-                            if d2 < hij * hij:
-                                if cnt < K:
-                                    self.nbr[i, cnt] = j
-                                cnt += 1
+                cnt = self._scan_range(i, p, hi, hqi, ihqi, ri2, self.start[row + xlo], self.start[row + xhi + 1],
+                                       cnt, pos, h, hq, ihq)
         return cnt
 
     @ti.func
@@ -298,7 +308,6 @@ class NeighborGrid:
         """:meth:`_scan_rows` over ``guard`` cells each side, with runtime row loops (few
         particles take it; unrolled, its 49 rows would only lengthen the compile)."""
         G = ti.static(self.guard)
-        K = ti.static(self.max_neighbors)
         cs = 1.0 / inv
         fx, fy, fz, ix, iy, iz = query_cell(p, ox, oy, oz, inv, G, nx, ny, nz)
         ri = hi
@@ -318,21 +327,8 @@ class NeighborGrid:
                 gy = ti.max(ti.max(cy - fy, fy - (cy + 1)), 0.0) * cs
                 if gy * gy + gz * gz < ri2:
                     row = (cz * ny + cy) * nx
-                    for j in range(self.start[row + xlo], self.start[row + xhi + 1]):
-                        if j != i:
-                            d = p - pos[j]
-                            d2 = d.dot(d)
-                            if d2 < ri2:
-                                hj = h[j]
-                                hij = hi
-                                if hj > hi:
-                                    hij = hj * hqi * ihq[j]
-                                elif hj < hi:
-                                    hij = hi * hq[j] * ihqi
-                                if d2 < hij * hij:
-                                    if cnt < K:
-                                        self.nbr[i, cnt] = j
-                                    cnt += 1
+                    cnt = self._scan_range(i, p, hi, hqi, ihqi, ri2, self.start[row + xlo],
+                                           self.start[row + xhi + 1], cnt, pos, h, hq, ihq)
         return cnt
 
     @ti.kernel
