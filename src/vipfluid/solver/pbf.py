@@ -307,7 +307,8 @@ class PBFSolver:
             self._finish_blend(1.0)
 
     def defer_blend(self, ref, since_change, boost: float) -> None:
-        """After an adaptivity event: :meth:`blend_from_reference` and :meth:`boost_new`, done by
+        """After an adaptivity event: δ_i from ``ref`` (:meth:`capture_reference`) and the raised
+        XSPH coefficient ``boost`` of the particles made this frame (``since_change == 0``), set by
         the next density pass at x instead of a sort, build and density pass of their own. The
         next :meth:`substep` computes ρ at x on its own lists (built at x*) before its first λ;
         :meth:`measure_density` also completes it. Particles inside a solid (split children) are
@@ -327,7 +328,7 @@ class PBFSolver:
     @ti.kernel
     def _k_blend_new(self, n: ti.i32, inv_rho0: ti.f32, ref: ti.template(), since_change: ti.template(),
                      boost: ti.f32, decay: ti.f32):
-        # blend_from_reference + boost_new in one pass, times the decay of the substep they precede
+        # δ and the new particles' XSPH boost in one pass, times the decay of the substep they precede
         for i in range(n):
             self.rho_off[i] = (self.rho[i] * inv_rho0 - 1.0 - ref[i]) * decay
             if since_change[i] == 0:
@@ -354,32 +355,15 @@ class PBFSolver:
 
     def capture_reference(self, ref) -> None:
         """ref_i = ρ_i/ρ0 - 1 - δ_i: the constraint each particle reads now (before an event;
-        ``ref`` is an f32 field that follows the particles through split and merge)."""
-        self._k_blend(self.p.n, 1.0 / self.table.rest_density, ref, 0)
-
-    def blend_from_reference(self, ref) -> None:
-        """δ_i = ρ_i/ρ0 - 1 - ref_i after an event, so that every particle reads the constraint
-        it read before; δ then decays over ``blend_time`` (module doc)."""
-        self._k_blend(self.p.n, 1.0 / self.table.rest_density, ref, 1)
+        ``ref`` is an f32 field that follows the particles through split and merge). After the
+        event, :meth:`defer_blend` sets δ_i = ρ_i/ρ0 - 1 - ref_i, so that every particle reads the
+        constraint it read before; δ then decays over ``blend_time`` (module doc)."""
+        self._k_capture(self.p.n, 1.0 / self.table.rest_density, ref)
 
     @ti.kernel
-    def _k_blend(self, n: ti.i32, inv_rho0: ti.f32, ref: ti.template(), to_offset: ti.i32):
+    def _k_capture(self, n: ti.i32, inv_rho0: ti.f32, ref: ti.template()):
         for i in range(n):
-            c = self.rho[i] * inv_rho0 - 1.0
-            if to_offset != 0:
-                self.rho_off[i] = c - ref[i]
-            else:
-                ref[i] = c - self.rho_off[i]
-
-    def boost_new(self, since_change, value: float) -> None:
-        """Raise the XSPH coefficient of the particles made this frame (``since_change == 0``)."""
-        self._k_boost(self.p.n, since_change, value)
-
-    @ti.kernel
-    def _k_boost(self, n: ti.i32, since_change: ti.template(), value: ti.f32):
-        for i in range(n):
-            if since_change[i] == 0:
-                self.xsph_boost[i] = value
+            ref[i] = self.rho[i] * inv_rho0 - 1.0 - self.rho_off[i]
 
     def relax(self, iterations: int) -> float:
         """Position-only density projection (PBD pre-stabilisation): resolve the overlaps that
