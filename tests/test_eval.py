@@ -52,6 +52,32 @@ def test_seeds_config_and_jobs():
     assert job_dir("O", "single-dam", 500, 1, "vip").as_posix() == "O/runs/single-dam@500/seed1/vip"
 
 
+def test_seeds_at_an_n_star_runs_the_first_seeds_only(tmp_path):
+    """--seeds 3 --seeds-at 32000:1 (the paper rerun: 3 seeds at Table 2's n*, 1 at Table 1's):
+    the jobs, the checks on it, and a stored evaluation that grows by an n* or a scene resumes."""
+    from vipfluid.eval.harness import jobs, prepare
+    c = eval_config("quick", n_stars=[500, 800], seeds=3, seeds_at={800: 1}, methods=["hires"])
+    assert c.seeds_for(500) == [0, 1, 2] and c.seeds_for(800) == [0]
+    assert jobs(c) == [("single-dam", 500, s, "hires") for s in (0, 1, 2)] + [("single-dam", 800, 0, "hires")]
+    assert eval_config("quick", seeds=[5, 2], seeds_at={500: 1}).seeds_for(500) == [5]
+    from vipfluid.eval.config import EvalConfig
+    assert EvalConfig.model_validate(c.model_dump(mode="json")).seeds_for(800) == [0]     # eval.json round trip
+    for bad, text in (({900: 1}, "not one of n_stars"), ({500: 4}, "has 3"), ({500: 0}, "seeds_at")):
+        with pytest.raises(ConfigError, match=text):
+            eval_config("quick", n_stars=[500, 800], seeds=3, seeds_at=bad)
+    out = tmp_path / "e"
+    prepare(eval_config("quick", seeds=1), out, force=False)
+    (job_dir(out, "single-dam", 500, 0, "hires")).mkdir(parents=True)
+    (job_dir(out, "single-dam", 500, 0, "hires") / "result.json").write_text("{}")
+    prepare(eval_config("quick", n_stars=[500, 800], seeds=3, seeds_at={800: 1}), out, force=False)
+    assert (job_dir(out, "single-dam", 500, 0, "hires") / "result.json").exists()
+    with pytest.raises(ConfigError, match="another configuration"):       # a setting of the runs themselves
+        prepare(eval_config("quick", n_stars=[500, 800], width=200), out, force=False)
+    with pytest.raises(SystemExit) as e:                                     # argparse: usage and one error line
+        main(["eval", "--out", str(tmp_path / "f"), "--quiet", "--seeds-at", "32000"])
+    assert e.value.code == 2 and not (tmp_path / "f").exists()
+
+
 def test_old_single_seed_layout_is_moved_and_seeds_may_grow(tmp_path):
     """An evaluation made before seeds (runs/SCENE@N/METHOD/, eval.json without seeds or layout)
     resumes: its runs move to runs/SCENE@N/seedS/; a config that differs otherwise is refused;
@@ -221,3 +247,34 @@ def test_paper_ordering_lists_only_reversed_pairs():
     md = comparison_markdown(t1, [])
     assert "## Faucet, n* = 16k" in md
     assert "| PSNR@fov | 30.00 / 29.00 / 31.00 / 31.00 | 31.89 / 32.86 / 32.90 / 32.72 | differs: LoRes > FovFluid" in md
+
+
+def test_claims_are_checked_with_their_intervals():
+    """paper.md's claims: Ours >= FovFluid >= LoRes (PSNR@salient, PSNR@overall; FLIP lower is
+    better), Ours >= FovFluid in SSIM-static, Ours(-TSp) faster than HiRes; a claim holds or fails
+    only where the intervals are apart, a tie otherwise."""
+    from vipfluid.eval.paper import claims, claims_markdown, pair_verdict
+    assert pair_verdict(2.0, 1.0) == "holds" and pair_verdict(1.0, 2.0) == "fails"
+    assert pair_verdict((2.0, 1.5, 2.5), (1.8, 1.2, 1.9)) == "tie"            # intervals overlap
+    assert pair_verdict((2.0, 1.95, 2.05), (1.8, 1.7, 1.9)) == "holds"
+    assert pair_verdict(0.1, 0.2, higher_better=False) == "holds"            # FLIP: lower is better
+    assert pair_verdict(None, 1.0) == "–"
+
+    def r1(m, psnr, flip, ssim):
+        return {"scene": "faucet", "n_star": 16000, "method": m, "psnr_salient": psnr, "psnr_overall": psnr,
+                "flip_salient": flip, "ssim_static": ssim}
+
+    t1 = [r1("lores", 20.0, 0.30, 0.70), r1("fovfluid", 21.0, 0.20, 0.80), r1("vip", 22.0, 0.25, 0.80)]
+    t2 = [{"scene": "faucet", "n_star": 16000, "method": m, "speedup_wall": sw, "speedup_model": sm,
+           "tau_neg_share": tn, "active_mean": am}
+          for m, sw, sm, tn, am in (("vip", 1.5, 1.2, 0.0, 1.0), ("vip-tsp", 0.9, 1.3, 0.25, 0.8))]
+    v = {(c["metric"], c["a"], c["b"]): c["verdict"] for c in claims(t1, t2)}
+    assert v[("psnr_salient", "vip", "fovfluid")] == "holds" and v[("flip_salient", "vip", "fovfluid")] == "fails"
+    assert v[("flip_salient", "fovfluid", "lores")] == "holds" and v[("ssim_static", "vip", "fovfluid")] == "tie"
+    assert v[("speedup_wall", "vip-tsp", "hires")] == "fails" and v[("speedup_model", "vip", "hires")] == "holds"
+    assert v[("tsp", "vip-tsp", "vip")] == "differs from Ours"
+    from vipfluid.eval.paper import _tsp_verdict
+    assert _tsp_verdict(0.0, 1.0) == "same as Ours: τ never < 0" and "did not act" in _tsp_verdict(0.1, 1.0)
+    text = "\n".join(claims_markdown(t1, t2))
+    assert "FLIP@salient: Ours ≤ FovFluid | fails (0.2500 vs 0.2000)" in text
+    assert "8 claims hold, 2 fail, 1 tie" in text

@@ -23,6 +23,20 @@ def _seeds(s):
 
 _seeds.__name__ = "count or comma-separated list"
 
+
+def _seeds_at(s):
+    """--seeds-at 32000:1,16000:3 -> {32000: 1, 16000: 3}."""
+    out = {}
+    for part in s.split(","):
+        n, sep, k = part.partition(":")
+        if not sep:
+            raise ValueError(part)
+        out[int(n)] = int(k)
+    return out
+
+
+_seeds_at.__name__ = "N:K pairs (n* and a seed count, comma-separated)"
+
 EPILOG = """\
 seeds: every seed is a full set of runs with its own HiRes reference; every table cell is the mean
 over the seeds with its 95 % interval (Student t; one seed: no interval, n/a); paper.md ranks two
@@ -52,6 +66,8 @@ def add_parser(sub) -> None:
     e.add_argument("--seed", type=int, default=None, help="the first seed (default 0)")
     e.add_argument("--seeds", type=_seeds, default=None,
                    help="K: K seeds from --seed (default 1), or A,B,C: these seeds; tables give mean and 95%% interval")
+    e.add_argument("--seeds-at", type=_seeds_at, default=None, dest="seeds_at", metavar="N:K[,N:K]",
+                   help="run only the first K of the seeds at n* N (e.g. --seeds 3 --seeds-at 32000:1)")
     e.add_argument("--executor", default="local", choices=["local", "dask"],
                    help="local: here, one job after the other (default); dask: each job a Dask task")
     e.add_argument("--workers", type=int, default=None,
@@ -79,7 +95,7 @@ def run(args) -> int:
     temporal = load_temporal(args.temporal) if args.temporal else None
     cfg = eval_config(args.preset, scenes=args.scenes, n_stars=args.n_stars, methods=args.methods, frames=args.frames,
                       checkpoint=args.checkpoint, width=args.width, height=args.height, arch=args.arch, temporal=temporal,
-                      seed=args.seed, seeds=args.seeds)
+                      seed=args.seed, seeds=args.seeds, seeds_at=args.seeds_at)
     from ..scenes import load_scene
     for s in cfg.scenes:
         load_scene(s)                                  # a bad scene fails before anything runs

@@ -35,6 +35,10 @@ class EvalConfig(StrictModel):
     """How many seeds (seed, seed + 1, ...) or which ones (a list; its first is ``seed``). Every seed
     is a full set of runs with its own HiRes reference; the tables give the mean over seeds with a
     95 % Student-t interval (docs/decisions/eval-seeds.md)."""
+    seeds_at: dict[int, Annotated[int, Field(ge=1)]] = Field(default_factory=dict)
+    """n* -> how many of the seeds run at that n* (the first K of the seed list; the others: all):
+    the paper preset's rerun is 3 seeds at 16k (Table 2's n*) and 1 at 32k (Table 1's n*),
+    ``--seeds 3 --seeds-at 32000:1``. Only which runs exist depends on it, never a run's result."""
     gaze: str = "center"
     arch: Literal["cpu", "cuda", "vulkan", "auto"] = "cpu"
     temporal: dict = Field(default_factory=dict)
@@ -68,6 +72,11 @@ class EvalConfig(StrictModel):
             raise ValueError(f"checkpoint + compare_after ({ck} + {self.compare_after}) must not exceed frames ({self.frames})")
         if self.figure_every > self.frames:
             raise ValueError(f"figure_every ({self.figure_every}) must not exceed frames ({self.frames})")
+        for n, k in self.seeds_at.items():
+            if n not in self.n_stars:
+                raise ValueError(f"seeds_at: n* {n} is not one of n_stars ({', '.join(map(str, self.n_stars))})")
+            if k > len(self.seed_list):
+                raise ValueError(f"seeds_at: {k} seeds at n* {n}, but the evaluation has {len(self.seed_list)}")
         if "hires" not in self.methods:
             raise ValueError("methods: hires is the reference and must be included")
         return self
@@ -84,6 +93,11 @@ class EvalConfig(StrictModel):
     def seed_list(self) -> list[int]:
         """The seeds of the evaluation, the first being ``seed``."""
         return list(self.seeds) if isinstance(self.seeds, list) else [self.seed + k for k in range(self.seeds)]
+
+    def seeds_for(self, n_star: int) -> list[int]:
+        """The seeds run at ``n_star``: the first ``seeds_at[n_star]`` of the seed list, or all."""
+        k = self.seeds_at.get(int(n_star))
+        return self.seed_list if k is None else self.seed_list[:k]
 
     def identity(self) -> dict:
         """What a resumed evaluation must match: the configuration with the seeds spelled out

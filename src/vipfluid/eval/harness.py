@@ -34,7 +34,7 @@ __all__ = ["EvalError", "Job", "finished", "jobs", "prepare", "run_eval", "run_j
 def jobs(cfg: EvalConfig) -> list[Job]:
     """(scene, n*, seed, method), HiRes first in each (scene, n*, seed): it is the others' reference."""
     order = ["hires"] + [m for m in cfg.methods if m != "hires"]
-    return [(s, n, seed, m) for s in cfg.scenes for n in cfg.n_stars for seed in cfg.seed_list for m in order]
+    return [(s, n, seed, m) for s in cfg.scenes for n in cfg.n_stars for seed in cfg.seeds_for(n) for m in order]
 
 
 def finished(out: Path, job: Job) -> bool:
@@ -42,9 +42,10 @@ def finished(out: Path, job: Job) -> bool:
 
 
 def _same_runs(have: dict | None, cfg: EvalConfig) -> bool:
-    """Whether a stored configuration makes the same runs as ``cfg`` for every seed: all but the
-    seed list must agree (more or other seeds only add runs). A configuration this version cannot
-    read is another one."""
+    """Whether a stored configuration makes the same runs as ``cfg`` wherever both make one: all
+    but the lists of scenes, n* and seeds must agree (more or other scenes, n* or seeds only add
+    runs; a run's result depends on none of them). A configuration this version cannot read is
+    another one."""
     if have is None:
         return False
     try:
@@ -52,8 +53,8 @@ def _same_runs(have: dict | None, cfg: EvalConfig) -> bool:
     except ValueError:
         return False
     new = cfg.identity()
-    old.pop("seeds"), new.pop("seeds")
-    old.pop("seed"), new.pop("seed")
+    for key in ("seeds", "seed", "seeds_at", "scenes", "n_stars"):
+        old.pop(key, None), new.pop(key, None)
     return old == new
 
 

@@ -133,6 +133,106 @@ def verdict(c: dict[str, list[str]]) -> str:
     return "; ".join(parts) if parts else "–"
 
 
+# What the method claims (issue 16): (metric, better method, worse method, higher is better).
+CLAIMS_T1 = tuple((k, a, b, k != "flip_salient") for k in ("psnr_salient", "psnr_overall", "flip_salient")
+                  for a, b in (("vip", "fovfluid"), ("fovfluid", "lores"))) + (("ssim_static", "vip", "fovfluid", True),)
+CLAIMS_T2 = tuple((k, m) for m in ("vip-tsp", "vip") for k in ("speedup_wall", "speedup_model"))
+CLAIM_LABELS = {"psnr_salient": "PSNR@salient", "psnr_overall": "PSNR@overall", "flip_salient": "FLIP@salient",
+                "ssim_static": "SSIM-static", "speedup_wall": "speed-up, wall", "speedup_model": "speed-up, model clock"}
+
+
+def pair_verdict(a, b, higher_better: bool = True, tol: float = 1e-9) -> str:
+    """"holds" where ``a`` is better than ``b`` with the two intervals apart, "fails" where it is
+    worse with them apart, "tie" where they overlap, "–" where one is missing; a value without an
+    interval (one seed) is its own point. ``a``, ``b``: value or (mean, ci_low, ci_high)."""
+    ia, ib = _interval(a), _interval(b)
+    if ia is None or ib is None:
+        return "–"
+    (alo, ahi), (blo, bhi) = ia, ib
+    if not higher_better:
+        (alo, ahi), (blo, bhi) = (-ahi, -alo), (-bhi, -blo)
+    eps = tol * max(abs(alo), abs(ahi), abs(blo), abs(bhi), 1e-30)
+    return "holds" if alo > bhi + eps else "fails" if ahi < blo - eps else "tie"
+
+
+def claims(t1: list[dict], t2: list[dict]) -> list[dict]:
+    """Each of the method's claims checked on every (scene, n*): Table 1's orderings (Ours >=
+    FovFluid >= LoRes in PSNR@salient, PSNR@overall and FLIP@salient, lower FLIP being better;
+    Ours >= FovFluid in SSIM-static) and Table 2's speed-ups (Ours-TSp and Ours faster than
+    HiRes, speed-up > 1, on both clocks), each "holds", "fails" or "tie" (pair_verdict); plus,
+    per (scene, n*), how often Ours-TSp's τ was < 0 and its solved share."""
+    out = []
+    for (scene, n) in sorted({(r["scene"], r["n_star"]) for r in t1 + t2}, key=lambda k: (k[1], k[0])):
+        r1 = {r["method"]: r for r in t1 if r["scene"] == scene and r["n_star"] == n}
+        r2 = {r["method"]: r for r in t2 if r["scene"] == scene and r["n_star"] == n}
+        for key, a, b, up in CLAIMS_T1:
+            if a in r1 and b in r1:
+                out.append({"scene": scene, "n_star": n, "table": 1, "metric": key, "a": a, "b": b,
+                            "a_value": _triple(r1[a], key), "b_value": _triple(r1[b], key),
+                            "verdict": pair_verdict(_triple(r1[a], key), _triple(r1[b], key), up)})
+        for key, m in CLAIMS_T2:
+            if m in r2:
+                out.append({"scene": scene, "n_star": n, "table": 2, "metric": key, "a": m, "b": "hires",
+                            "a_value": _triple(r2[m], key), "b_value": 1.0,
+                            "verdict": pair_verdict(_triple(r2[m], key), 1.0)})
+        if "vip-tsp" in r2:
+            t = r2["vip-tsp"]
+            out.append({"scene": scene, "n_star": n, "table": 2, "metric": "tsp", "a": "vip-tsp", "b": "vip",
+                        "a_value": _triple(t, "tau_neg_share"), "b_value": _triple(t, "active_mean"),
+                        "verdict": _tsp_verdict(_num(t.get("tau_neg_share")), _num(t.get("active_mean")))})
+    return out
+
+
+def _tsp_verdict(neg: float | None, active: float | None) -> str:
+    """Whether Ours-TSp differs from Ours (Alg. 3 acted: some particles not solved), and whether
+    that agrees with τ: Alg. 3 acts exactly where τ < 0."""
+    if active is None:
+        return "–"
+    if active < 1 - 1e-12:
+        return "differs from Ours"
+    return "same as Ours: τ never < 0" if not neg else "same as Ours although τ < 0 (Alg. 3 did not act)"
+
+
+def claims_markdown(t1: list[dict], t2: list[dict]) -> list[str]:
+    """The "claims" section of paper.md: one table per n*, a claim a row, a scene a column."""
+    from ..metrics import display_name
+    from ..metrics.tables import scene_name
+    cs = claims(t1, t2)
+    if not cs:
+        return []
+    lines = ["## The method's claims", "",
+             "Each claim on each scene: *holds* where the better method's interval lies wholly on the better "
+             "side of the other's, *fails* where it lies wholly on the worse side, *tie* where they overlap "
+             "(one seed: the single values, no interval). Table 2: a speed-up's interval against 1. Last row: "
+             "the share of Ours-TSp's frames whose τ (Eq. 11, on the clock Alg. 3 ran on) was < 0, and its mean "
+             "share of solved particles (1: Alg. 3 never acted, so Ours-TSp is Ours).", ""]
+    for n in sorted({c["n_star"] for c in cs}):
+        scenes = [s for s in dict.fromkeys(c["scene"] for c in cs if c["n_star"] == n)]
+        lines += [f"### n* = {_nstar(n)}", "", "| claim | " + " | ".join(scene_name(s) for s in scenes) + " |",
+                  "|---|" + "---|" * len(scenes)]
+        rows = {}
+        for c in cs:
+            if c["n_star"] != n:
+                continue
+            if c["metric"] == "tsp":
+                label = "Ours-TSp: frames with τ < 0; solved share"
+                cell = f"{_ours(c['a_value'], 'tau')} ; {_ours(c['b_value'], 'share')} ({c['verdict']})"
+            elif c["table"] == 1:
+                rel = "≤" if c["metric"] == "flip_salient" else "≥"
+                label = f"{CLAIM_LABELS[c['metric']]}: {display_name(c['a'])} {rel} {display_name(c['b'])}"
+                cell = f"{c['verdict']} ({_ours(c['a_value'], c['metric'])} vs {_ours(c['b_value'], c['metric'])})"
+            else:
+                label = f"{CLAIM_LABELS[c['metric']]}: {display_name(c['a'])} faster than HiRes"
+                cell = f"{c['verdict']} ({_ours(c['a_value'], 'speedup')})"
+            rows.setdefault(label, {})[c["scene"]] = cell
+        for label, cells in rows.items():
+            lines.append(f"| {label} | " + " | ".join(cells.get(s, "–") for s in scenes) + " |")
+        lines.append("")
+    counts = {v: sum(c["verdict"] == v for c in cs if c["metric"] != "tsp") for v in ("holds", "fails", "tie")}
+    lines += [f"Over all scenes and n*: {counts['holds']} claims hold, {counts['fails']} fail, {counts['tie']} tie.", ""]
+    return lines
+
+
 def _fmt(v, key: str) -> str:
     v = _num(v)
     if v is None:
@@ -141,6 +241,8 @@ def _fmt(v, key: str) -> str:
         return f"{v / 1e3:.1f}k"
     if key.startswith("ssim"):
         return f"{v:.3f}"
+    if key.startswith("flip"):
+        return f"{v:.4f}"
     if key.startswith("speedup"):
         return f"×{v:.2f}"
     return f"{v:.2f}"
@@ -153,7 +255,8 @@ def _ours(v, key: str) -> str:
         if _num(mean) is not None and _num(lo) is not None and _num(hi) is not None:
             half = (_num(hi) - _num(lo)) / 2
             text += "±" + (f"{half / 1e3:.1f}k" if key.startswith("particles") else
-                           f"{half:.3f}" if key.startswith("ssim") else f"{half:.2f}")
+                           f"{half:.3f}" if key.startswith("ssim") else
+                           f"{half:.4f}" if key.startswith("flip") else f"{half:.2f}")
         return text
     return _fmt(v, key)
 
@@ -181,6 +284,7 @@ def comparison_markdown(t1: list[dict], t2: list[dict], resolution: str | None =
              "the other way round. Absolute values are not expected to match (renderer, resolution, "
              f"display and machine differ). The paper's Table 1 is at n* = {TABLE1_N_STAR // 1000}k only; ours "
              "is compared with it whatever our n*. Generated by `vipfluid eval` (src/vipfluid/eval/paper.py).", ""]
+    lines += claims_markdown(t1, t2)
     q_methods = METHODS[:4]
     res = f"; ours rendered at {resolution} px" if resolution else ""
     for (scene, n) in sorted({(r["scene"], r["n_star"]) for r in t1 + t2}, key=lambda k: (k[1], k[0])):

@@ -28,11 +28,14 @@ def perf_row(res: dict) -> dict:
     wall = np.array([r["wall_ms"] for r in rows], float)
     model = tc.frames_ms([r["particles"] for r in rows], [r["active_fraction"] for r in rows])
     w, m = _rate(wall, tc.ptpe_a, tc.ptpe_b), _rate(model, tc.ptpe_a, tc.ptpe_b)
+    tau = np.array([r["tau"] if r.get("tau") is not None else np.nan for r in rows], float)
+    tau = tau[np.isfinite(tau)]                     # the first window's frames have no τ yet
     return {"scene": res["scene"], "n_star": res["n_star"], "method": res["method"],
             "particles_mean": float(n.mean()), "particles_std": float(n.std()),
             "ms_wall": float(np.median(wall)), "ms_model": float(model.mean()),
             "fps_std_wall": w["fps_std"], "fps_std_model": m["fps_std"], "tau_wall": w["tau"], "tau_model": m["tau"],
-            "_fps_model": m["fps_mean"]}
+            "tau_neg_share": float((tau < 0).mean()) if len(tau) else None,
+            "active_mean": float(np.mean([r["active_fraction"] for r in rows])), "_fps_model": m["fps_mean"]}
 
 
 def table1_quality(cfg: EvalConfig, out: Path, scene: str, n: int, seed: int, res: dict) -> dict:
@@ -75,7 +78,7 @@ def table1_quality(cfg: EvalConfig, out: Path, scene: str, n: int, seed: int, re
 T1_METRICS = ("psnr_fovea", "psnr_salient", "psnr_overall", "flip_fovea", "flip_salient", "flip_overall",
               "ssim_static", "ssim_cumul")
 T2_METRICS = ("particles_mean", "particles_std", "ms_wall", "ms_model", "fps_std_wall", "fps_std_model",
-              "tau_wall", "tau_model", "speedup_wall", "speedup_model")
+              "tau_wall", "tau_model", "speedup_wall", "speedup_model", "tau_neg_share", "active_mean")
 
 
 def over_seeds(per_seed: dict[int, dict], metrics) -> dict:
@@ -99,7 +102,7 @@ def _figures(cfg: EvalConfig, out: Path, scene: str, n: int, seed: int, res: dic
     from .layout import compare_dir, job_dir
     tag = f"{scene}@{n}"
     cdir = compare_dir(out, scene, n, seed)
-    of_seed = f" (seed {seed})" if len(cfg.seed_list) > 1 else ""
+    of_seed = f" (seed {seed})" if len(cfg.seeds_for(n)) > 1 else ""
     series = {}
     for m, r in res.items():
         tc = TemporalConfig.model_validate(r["temporal"])
@@ -152,6 +155,25 @@ def _figures(cfg: EvalConfig, out: Path, scene: str, n: int, seed: int, res: dic
     return [p_series, p7, p8, p6]
 
 
+def _seeds_text(cfg: EvalConfig, t1: list[dict]) -> str:
+    """What a table cell is: the mean over how many seeds (per n* where seeds_at gives an n* fewer)."""
+    def over(seeds, done) -> str:
+        if len(seeds) == 1:
+            return f"one seed ({seeds[0]}): no interval (n/a)"
+        return (f"the mean over {len(seeds)} seeds ({', '.join(map(str, seeds))}; each with its own HiRes reference) "
+                "and [its 95 % interval] (Student t, k - 1 degrees of freedom; eval-seeds.md)"
+                + (f"; finished so far: {'-'.join(map(str, done))} seed(s)" if done and done != [len(seeds)] else ""))
+    stars = [n for n in cfg.n_stars if any(r["n_star"] == n for r in t1)] or cfg.n_stars
+    parts = {n: over(cfg.seeds_for(n), sorted({r["n_seeds"] for r in t1 if r["n_star"] == n})) for n in stars}
+    if len(set(parts.values())) == 1:
+        text = "Each cell: " + next(iter(parts.values())) + "."
+    else:
+        text = "Each cell: " + "; ".join(f"at n* = {n}, {t}" for n, t in parts.items()) + "."
+    if all(len(cfg.seeds_for(n)) == 1 for n in stars):
+        text += " `--seeds K` gives the mean over K seeds and its 95 % interval."
+    return text
+
+
 def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | None = None, ran: int = 0,
               executor: str | None = None) -> dict:
     """Tables 1 and 2 (mean and interval over the seeds finished so far), the compared frames,
@@ -171,7 +193,7 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
             tag = f"{scene}@{n}"
             s1: dict[str, dict[int, dict]] = {m: {} for m in cfg.methods}     # method -> seed -> row
             s2: dict[str, dict[int, dict]] = {m: {} for m in cfg.methods}
-            for seed in cfg.seed_list:
+            for seed in cfg.seeds_for(n):
                 if not all((job_dir(out, scene, n, seed, m) / "result.json").exists() for m in cfg.methods):
                     missing.append(f"{tag} seed {seed}")     # not finished yet (--report on a partial evaluation)
                     continue
@@ -214,13 +236,7 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
         raise ConfigError(f"--out: no finished scene, n* and seed in {out} yet")
     ranked_by_s = f" (ranked by the clamped s for {', '.join(old_refs)}: reference made before F was kept)" if old_refs else ""
     machine = f"{info.get('cpu_model', '?')}, {info.get('cpu_count', '?')} CPUs, backend {cfg.arch}"
-    seeds = cfg.seed_list
-    k_done = sorted({r["n_seeds"] for r in t1})
-    seeds_text = (f"Each cell: the mean over {len(seeds)} seeds ({', '.join(map(str, seeds))}; each with its own HiRes "
-                  "reference) and [its 95 % interval] (Student t, k - 1 degrees of freedom; eval-seeds.md)"
-                  + (f"; finished so far: {'-'.join(map(str, k_done))} seed(s)" if k_done != [len(seeds)] else "") + "."
-                  if len(seeds) > 1 else
-                  f"One seed ({seeds[0]}): no interval (n/a); `--seeds K` gives the mean over K seeds and its 95 % interval.")
+    seeds_text = _seeds_text(cfg, t1)
     ppd_text = ", ".join(f"{p:g}" for p in sorted(ppds))
     h1 = (f"Quality against HiRes (§5.2.1): {cfg.width}x{cfg.height} px, checkpoint frame {cfg.checkpoint_frame}, "
           f"compared {cfg.compare_after} frames later; PSNR fovea = {cfg.fovea_deg}° radius around the gaze, salient = "

@@ -17,7 +17,9 @@ Table 2 row (performance, §5.2.2; each timing twice: measured wall clock and mo
     {scene: str, n_star: int, method: str, n_seeds: int, seeds: list of int,
      particles_mean, particles_std: float (runtime particle count),
      ms_wall, ms_model: float (time per frame), fps_std_wall, fps_std_model: float (delta),
-     tau_wall, tau_model: float (PTPE@4.0, Eq. 11), speedup_wall, speedup_model: float (vs HiRes)}
+     tau_wall, tau_model: float (PTPE@4.0, Eq. 11), speedup_wall, speedup_model: float (vs HiRes),
+     tau_neg_share: float (share of frames whose Eq. 11 τ, on the clock Alg. 3 ran on, was < 0),
+     active_mean: float (mean share of the particles solved in a frame: < 1 only where Alg. 3 acted)}
 
 and for every metric M above, ``M_ci_low`` and ``M_ci_high``: its interval (None with one seed).
 
@@ -45,7 +47,7 @@ SEED_FIELDS = ("n_seeds", "seeds")
 TABLE1_METRIC_FIELDS = ("psnr_fovea", "psnr_salient", "psnr_overall", "flip_fovea", "flip_salient", "flip_overall",
                         "ssim_static", "ssim_cumul")
 TABLE2_METRIC_FIELDS = ("particles_mean", "particles_std", "ms_wall", "ms_model", "fps_std_wall", "fps_std_model",
-                        "tau_wall", "tau_model", "speedup_wall", "speedup_model")
+                        "tau_wall", "tau_model", "speedup_wall", "speedup_model", "tau_neg_share", "active_mean")
 
 
 def _with_ci(metrics) -> tuple[str, ...]:
@@ -86,7 +88,9 @@ TABLE2_METRICS = (("particles_mean", "runtime num. ↓", _count, _count_bound),
                   ("tau_wall", "PTPE@4.0 τ (wall) ↑", _num(".2f"), ".2f"),
                   ("tau_model", "PTPE@4.0 τ (model) ↑", _num(".2f"), ".2f"),
                   ("speedup_wall", "speed-up (wall) ↑", _speedup, ".2f"),
-                  ("speedup_model", "speed-up (model) ↑", _speedup, ".2f"))
+                  ("speedup_model", "speed-up (model) ↑", _speedup, ".2f"),
+                  ("tau_neg_share", "frames with τ < 0 (Alg. 3's clock)", _num(".2f"), ".2f"),
+                  ("active_mean", "solved share (Alg. 3)", _num(".3f"), ".3f"))
 NO_CI = "n/a"
 
 
