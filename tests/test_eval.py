@@ -201,6 +201,19 @@ def test_eval_resumes_and_refuses_another_configuration(quick):
     assert (d / "result.json").stat().st_mtime_ns == stamp                             # finished: not recomputed
     assert (job_dir(out, cfg.scenes[0], cfg.n_stars[0], 0, "fovfluid") / "result.json").exists()
     assert json.loads((out / "table2.json").read_text())["rows"][0]["method"] == json.loads(before)["rows"][0]["method"]
+    # a run with an older comparison (no compare_version) is compared again, its run kept; the
+    # comparison has a Simulation of its own, so it gives the same Table 1 values again
+    from vipfluid.eval.job import COMPARE_VERSION
+    v = job_dir(out, cfg.scenes[0], cfg.n_stars[0], 0, "vip") / "result.json"
+    old = json.loads(v.read_text())
+    v.write_text(json.dumps({k: x for k, x in old.items() if k != "compare_version"}))
+    run_eval(cfg, out, progress=False)
+    new = json.loads(v.read_text())
+    assert new["compare_version"] == COMPARE_VERSION and new["rows"] == old["rows"] and new["run_s"] == old["run_s"]
+    assert new["quality"] == old["quality"]
+    untimed = lambda rows: [{k: x for k, x in r.items() if k not in ("wall_ms", "adapt_ms")} for r in rows]  # noqa: E731
+    assert untimed(new["compare_rows"]) == untimed(old["compare_rows"]) and len(new["compare_rows"]) == cfg.compare_after
+    assert (v.parent.parent / "vip.recompare.log").exists()
     with pytest.raises(ConfigError, match="another configuration"):
         run_eval(eval_config("quick", frames=50), out, progress=False)
 

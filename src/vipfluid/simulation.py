@@ -385,8 +385,12 @@ class Simulation:
 
         With ``convert`` the set becomes this method's (§5.2.1's checkpoint conversion,
         adaptivity/convert.py): a fixed-level method merges it towards its level, an adaptive one
-        towards the target levels its saliency (or fovea) gives this state. Particles that find
-        no partner stay finer. Returns {"particles", "unconverted"} (particles finer than asked)."""
+        towards the target levels its saliency (or fovea) gives this state; the conversion is then
+        an adaptivity event like a frame's merges: every particle reads the constraint it read
+        before it (δ, decaying over the blend time) and the merged ones get the XSPH boost
+        (docs/decisions/eval-conversion.md). Every emitter takes up its phase from the state: its
+        next layer leaves one layer spacing after the last one in the nozzle. Returns
+        {"particles", "unconverted"} (particles finer than asked: no partner within reach)."""
         from .adaptivity.convert import coarsen
         x, v, level = (np.asarray(state[k]) for k in ("x", "v", "level"))
         N = self.cfg.n_levels
@@ -397,19 +401,55 @@ class Simulation:
             self.solver.relax(1)                                  # densities of this state (f_T, Eq. 6)
             target = self._targets(self.gaze.sample(self.time, self.camera), hysteresis=False).to_numpy()[: len(x)]
         if convert and (target > level).any():
-            x, v, level = coarsen(x, v, level, target, self.table.radius)
+            x, v, level, made = coarsen(x, v, level, target, self.table.radius, merged=True)
             self._set_particles(x, v, level, time, frame)
             self.solver.relax(self.cfg.relax_iterations)      # merged pairs overlap their neighbours
+            self._blend_conversion(made)
+        self._sync_emitters()
         self.initial_mass = self.solver.total_mass()
         lv = self.particles.level.to_numpy()[: self.particles.n]
         return {"particles": int(self.particles.n), "unconverted": int(np.sum(lv < lo)) if not self.method.adaptive else 0}
+
+    def _blend_conversion(self, made: np.ndarray) -> None:
+        """The conversion as an event (pbf.py's blending): the state before it was a solved HiRes
+        frame, so each particle's reference constraint is 0 and δ_i is what the conversion changed
+        of its density, decaying over the blend time; the particles merges made get the XSPH boost.
+        Without it the merged state's compression (2-3 % of it at the interfaces, the leftovers'
+        neighbourhoods) is corrected in one substep, which sprays."""
+        import taichi as ti
+        from .adaptivity.config import AdaptivityConfig
+        cap = self.capacity
+        ref = ti.field(ti.f32, cap)                           # 0: the reference frame was solved
+        since = ti.field(ti.i32, cap)
+        s = np.ones(cap, np.int32)
+        s[: len(made)] = np.where(made, 0, 1)
+        since.from_numpy(s)
+        boost = self.adapt.cfg.blend_xsph if self.adapt else AdaptivityConfig().blend_xsph
+        self.solver.defer_blend(ref, since, boost)
+
+    def _sync_emitters(self) -> None:
+        """Each emitter's phase from the particles: ``travel`` is how far the layer nearest the
+        nozzle has moved out along the jet (the next layer leaves at one layer spacing), so a
+        loaded state's last layer and the first emitted one do not overlap. A nozzle with no
+        particle in front of it within a few layers emits at once, as at the start."""
+        n = self.particles.n
+        if not self.emitters or n == 0:
+            return
+        xs = self.particles.x.to_numpy()[:n].astype(np.float64)
+        for e in self.emitters:
+            d = xs - np.asarray(e.spec.center, np.float64)
+            along = d @ e.dir
+            across = np.linalg.norm(d - along[:, None] * e.dir, axis=1)
+            near = (across <= 1.05 * e.spec.radius) & (along >= -1e-6) & (along < 4.0 * e.due)
+            e.travel = float(max(along[near].min(), 0.0)) if near.any() else e.due
+            e.recent = []                                     # pids of another particle set
 
     def _set_particles(self, x, v, level, time: float, frame: int) -> None:
         if len(x) > self.capacity:
             raise ConfigError(f"state: {len(x)} particles exceed this simulation's capacity {self.capacity}")
         self.particles.set(x, v, level, self.table)
         self.solver.set_active(None)
-        self.solver.wabs.fill(0.0)
+        self.solver.clear_particle_state()                    # the previous particles' |ω|, δ, boost
         present = sorted(set(np.asarray(level).tolist())) or [0]
         coarsest = max(present[-1], self.method.level_range(self.cfg.n_levels)[0])   # the grid's allocated cells
         self.solver.set_level_range(present[0], coarsest)

@@ -35,15 +35,19 @@ def run_job(cfg: EvalConfig, out: Path, scene: str, n_star: int, seed: int, meth
             threads: int | None = None) -> bool:
     """Run one job unless it has finished before; True if it ran. ``threads`` caps the job's CPU
     threads (VIPFLUID_THREADS) where the environment does not already."""
+    from .job import current
     out = Path(out)
     d = job_dir(out, scene, n_star, seed, method)
-    if (d / "result.json").exists():
+    if current(d / "result.json", method):
         return False
-    shutil.rmtree(d, ignore_errors=True)            # an interrupted job starts again
-    d.mkdir(parents=True)
     spec = make_spec(cfg, scene, n_star, seed, method, d, job_dir(out, scene, n_star, seed, "hires"))
+    if (d / "result.json").exists():
+        spec["compare_only"] = True                 # an older comparison: compare the run again
+    else:
+        shutil.rmtree(d, ignore_errors=True)        # an interrupted job starts again
+        d.mkdir(parents=True)
     (d / "spec.json").write_text(json.dumps(spec, indent=2))
-    log = d.parent / f"{method}.log"
+    log = d.parent / f"{method}{'.recompare' if spec.get('compare_only') else ''}.log"
     env = dict(os.environ)
     src = str(Path(__file__).resolve().parents[2])
     env["PYTHONPATH"] = src + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")

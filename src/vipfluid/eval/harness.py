@@ -38,7 +38,9 @@ def jobs(cfg: EvalConfig) -> list[Job]:
 
 
 def finished(out: Path, job: Job) -> bool:
-    return (job_dir(out, *job) / "result.json").exists()
+    """The job's result.json exists and holds this version's comparison (job.COMPARE_VERSION)."""
+    from .job import current
+    return current(job_dir(out, *job) / "result.json", job[3])
 
 
 def _same_runs(have: dict | None, cfg: EvalConfig) -> bool:

@@ -85,7 +85,7 @@ def run(spec: dict) -> dict:
     from .. import backend
     from ..gaze import gaze_from_spec
     from ..io.output import write_json_atomic
-    from ..metrics import fovea_radius_px, read_png, ssim
+    from ..metrics import ssim
     from ..render.io import write_png
     from ..render.scene_view import camera_for, renderer_for
     from ..simulation import Simulation
@@ -148,28 +148,91 @@ def run(spec: dict) -> dict:
     run_s = time.perf_counter() - t0
     if is_ref:
         ref_frames.flush()
-    # ---- Table 1: from the HiRes checkpoint, compare_after frames on
+    import platform
+    result = {"scene": scene, "n_star": n_star, "seed": seed, "method": method, "rows": rows, "ssim_per_frame": ssims,
+              "run_s": run_s, "arch": sim.arch, "host": platform.node(),
+              "temporal": sim.temporal_cfg.model_dump(mode="json"), "config": sim.describe()}
+    del sim
+    result.update(compare(spec, cfg, is_ref))
+    result["quality"]["ssim_cumul"] = 1.0 if is_ref else float(np.mean(ssims))
+    write_json_atomic(out / "result.json", result)
+    return result
+
+
+COMPARE_VERSION = 2
+"""Version of Table 1's comparison in a result.json (``compare_version``; none: 1). 2: a fresh
+Simulation per comparison, the emitters' phase taken from the checkpoint, the conversion's
+leftovers paired and the conversion blended as an event (docs/decisions/eval-conversion.md). A
+run with an older comparison is compared again (:func:`recompare`), its run from the initial
+state kept."""
+
+
+def compare(spec: dict, cfg: EvalConfig, is_ref: bool) -> dict:
+    """Table 1's part of a job: the HiRes checkpoint converted into the method's particles in a
+    Simulation of its own (so the comparison depends on the checkpoint, method and seed only),
+    ``compare_after`` frames on, rendered and compared with the reference frame. Writes
+    compare.png; returns the result.json fields it sets."""
+    from ..metrics import fovea_radius_px, read_png
+    from ..render.io import write_png
+    from ..render.scene_view import camera_for, renderer_for
+    from ..simulation import Simulation
+    scene, n_star, method = spec["scene"], int(spec["n_star"]), spec["method"]
+    seed = int(spec.get("seed", cfg.seed))
+    out, ref_dir = Path(spec["dir"]), Path(spec["reference_dir"])
+    W, H = cfg.width, cfg.height
     ref_img = read_png(ref_dir / "reference.png")
     ref_meta = json.loads((ref_dir / "reference.json").read_text())
     gaze_px = (ref_meta["gaze_uv"][0] * W, ref_meta["gaze_uv"][1] * H)
-    fovea_px = fovea_radius_px(cam.fov_y_deg, H, cfg.fovea_deg)
     sal, _ = salient_rank(ref_dir)
-    conversion = None
+    conversion, compare_rows = None, []
+    t0 = time.perf_counter()
     if is_ref:
         img = ref_img                     # HiRes against itself: the metric's sanity check (capped)
+        from ..scenes import load_scene
+        fov_y = load_scene(scene).camera.fov_y_deg
     else:
         ck = np.load(ref_dir / "checkpoint.npz")
+        sim = Simulation(scene, n_star=n_star, method=method, seed=seed, arch=cfg.arch, gaze=cfg.gaze,
+                         view_size=(W, H), temporal=cfg.temporal, capacity=int(len(ck["x"]) * 1.25) + 1024,
+                         adaptivity=spec.get("adaptivity"))
         conversion = sim.load_state({k: ck[k] for k in ("x", "v", "level")}, float(ck["time"]), int(ck["frame"]))
         for _ in range(cfg.compare_after):
-            sim.step()
+            compare_rows.append(sim.step().row())     # the frames after the conversion, for diagnosis
+        shaded = renderer_for(sim.scene, "shaded", False, W, H, sim.cfg.n_levels)
         img = _render(shaded, sim.state())
+        fov_y = camera_for(sim.scene, W, H).fov_y_deg
+    fovea_px = fovea_radius_px(fov_y, H, cfg.fovea_deg)
     write_png(out / "compare.png", img)
     q = quality(ref_img, img, sal, gaze_px, fovea_px)
-    q["ssim_cumul"] = 1.0 if is_ref else float(np.mean(ssims))
-    import platform
-    result = {"scene": scene, "n_star": n_star, "seed": seed, "method": method, "rows": rows, "ssim_per_frame": ssims,
-              "quality": q, "conversion": conversion, "run_s": run_s, "arch": sim.arch, "host": platform.node(),
-              "temporal": sim.temporal_cfg.model_dump(mode="json"), "config": sim.describe()}
+    return {"quality": q, "conversion": conversion, "compare_rows": compare_rows,
+            "compare_version": COMPARE_VERSION, "compare_s": time.perf_counter() - t0}
+
+
+def current(result_path: Path, method: str) -> bool:
+    """Whether a job's result.json exists and holds this version's comparison (HiRes compares
+    the reference with itself: any version)."""
+    if not result_path.exists():
+        return False
+    if method == "hires":
+        return True
+    try:
+        return json.loads(result_path.read_text()).get("compare_version", 1) == COMPARE_VERSION
+    except ValueError:
+        return False
+
+
+def recompare(spec: dict) -> dict:
+    """Compare a finished run again (an older ``compare_version``): its result.json keeps the run
+    from the initial state and gets this version's Table 1 fields, written atomically."""
+    from .. import backend
+    from ..io.output import write_json_atomic
+    cfg = EvalConfig.model_validate(spec["config"])
+    out = Path(spec["dir"])
+    result = json.loads((out / "result.json").read_text())
+    backend.init(cfg.arch)
+    ssim_cumul = result["quality"]["ssim_cumul"]
+    result.update(compare(spec, cfg, spec["method"] == "hires"))
+    result["quality"]["ssim_cumul"] = ssim_cumul
     write_json_atomic(out / "result.json", result)
     return result
 
@@ -184,7 +247,7 @@ def _saliency_png(sal: np.ndarray) -> np.ndarray:
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     spec = json.loads(Path(argv[0]).read_text())
-    run(spec)
+    recompare(spec) if spec.get("compare_only") else run(spec)
     return 0
 
 

@@ -179,6 +179,7 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
     """Tables 1 and 2 (mean and interval over the seeds finished so far), the compared frames,
     the figures (first finished seed), paper.md and report.md."""
     from ..io.output import machine_info, write_atomic
+    from .job import current
     from .layout import compare_dir, job_dir
     info = json.loads((out / "eval.json").read_text()).get("machine") or machine_info()
     t1, t2 = [], []
@@ -194,7 +195,7 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
             s1: dict[str, dict[int, dict]] = {m: {} for m in cfg.methods}     # method -> seed -> row
             s2: dict[str, dict[int, dict]] = {m: {} for m in cfg.methods}
             for seed in cfg.seeds_for(n):
-                if not all((job_dir(out, scene, n, seed, m) / "result.json").exists() for m in cfg.methods):
+                if not all(current(job_dir(out, scene, n, seed, m) / "result.json", m) for m in cfg.methods):
                     missing.append(f"{tag} seed {seed}")     # not finished yet (--report on a partial evaluation)
                     continue
                 res = {m: json.loads((job_dir(out, scene, n, seed, m) / "result.json").read_text())

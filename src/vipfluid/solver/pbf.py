@@ -306,6 +306,13 @@ class PBFSolver:
         if self._pending_blend is not None:      # the events' densities are these: blend now
             self._finish_blend(1.0)
 
+    def clear_particle_state(self) -> None:
+        """Forget the per-particle solver state (|ω|, δ, the XSPH boost, a pending blend): the
+        particles were replaced (Simulation.load_state)."""
+        for f in (self.wabs, self.rho_off, self.xsph_boost):
+            f.fill(0.0)
+        self._pending_blend = None
+
     def defer_blend(self, ref, since_change, boost: float) -> None:
         """After an adaptivity event: δ_i from ``ref`` (:meth:`capture_reference`) and the raised
         XSPH coefficient ``boost`` of the particles made this frame (``since_change == 0``), set by
