@@ -161,8 +161,11 @@ def claims(t1: list[dict], t2: list[dict]) -> list[dict]:
     Ours >= FovFluid in SSIM-static) and Table 2's speed-ups (Ours-TSp and Ours faster than
     HiRes, speed-up > 1, on both clocks), each "holds", "fails" or "tie" (pair_verdict); plus,
     per (scene, n*), how often Ours-TSp's τ was < 0 and its solved share."""
+    from ..metrics.tables import SCENE_ORDER
     out = []
-    for (scene, n) in sorted({(r["scene"], r["n_star"]) for r in t1 + t2}, key=lambda k: (k[1], k[0])):
+    rank = {s: i for i, s in enumerate(SCENE_ORDER)}
+    for (scene, n) in sorted({(r["scene"], r["n_star"]) for r in t1 + t2},
+                             key=lambda k: (k[1], rank.get(k[0], len(rank)), k[0])):
         r1 = {r["method"]: r for r in t1 if r["scene"] == scene and r["n_star"] == n}
         r2 = {r["method"]: r for r in t2 if r["scene"] == scene and r["n_star"] == n}
         for key, a, b, up in CLAIMS_T1:
