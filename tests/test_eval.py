@@ -71,6 +71,8 @@ def test_seeds_at_an_n_star_runs_the_first_seeds_only(tmp_path):
     (job_dir(out, "single-dam", 500, 0, "hires") / "result.json").write_text("{}")
     prepare(eval_config("quick", n_stars=[500, 800], seeds=3, seeds_at={800: 1}), out, force=False)
     assert (job_dir(out, "single-dam", 500, 0, "hires") / "result.json").exists()
+    prepare(eval_config("quick", methods=["hires", "lores"]), out, force=False)     # fewer methods: a subset
+    assert (job_dir(out, "single-dam", 500, 0, "hires") / "result.json").exists()
     with pytest.raises(ConfigError, match="another configuration"):       # a setting of the runs themselves
         prepare(eval_config("quick", n_stars=[500, 800], width=200), out, force=False)
     with pytest.raises(SystemExit) as e:                                     # argparse: usage and one error line

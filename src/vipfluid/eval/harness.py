@@ -45,8 +45,8 @@ def finished(out: Path, job: Job) -> bool:
 
 def _same_runs(have: dict | None, cfg: EvalConfig) -> bool:
     """Whether a stored configuration makes the same runs as ``cfg`` wherever both make one: all
-    but the lists of scenes, n* and seeds must agree (more or other scenes, n* or seeds only add
-    runs; a run's result depends on none of them). A configuration this version cannot read is
+    but the lists of scenes, n*, seeds and methods must agree (more or other ones only add runs; a
+    run's result depends on none of them, HiRes being in every list). A configuration this version cannot read is
     another one."""
     if have is None:
         return False
@@ -55,7 +55,7 @@ def _same_runs(have: dict | None, cfg: EvalConfig) -> bool:
     except ValueError:
         return False
     new = cfg.identity()
-    for key in ("seeds", "seed", "seeds_at", "scenes", "n_stars"):
+    for key in ("seeds", "seed", "seeds_at", "scenes", "n_stars", "methods"):
         old.pop(key, None), new.pop(key, None)
     return old == new
 
