@@ -419,8 +419,9 @@ class Simulation:
         import taichi as ti
         from .adaptivity.config import AdaptivityConfig
         cap = self.capacity
-        ref = ti.field(ti.f32, cap)                           # 0: the reference frame was solved
-        since = ti.field(ti.i32, cap)
+        if getattr(self, "_conversion_fields", None) is None:    # once per Simulation, not per load
+            self._conversion_fields = (ti.field(ti.f32, cap), ti.field(ti.i32, cap))
+        ref, since = self._conversion_fields                   # ref stays 0: the reference frame was solved
         s = np.ones(cap, np.int32)
         s[: len(made)] = np.where(made, 0, 1)
         since.from_numpy(s)

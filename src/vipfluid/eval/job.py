@@ -174,7 +174,7 @@ def compare(spec: dict, cfg: EvalConfig, is_ref: bool) -> dict:
     compare.png; returns the result.json fields it sets."""
     from ..metrics import fovea_radius_px, read_png
     from ..render.io import write_png
-    from ..render.scene_view import camera_for, renderer_for
+    from ..render.scene_view import renderer_for
     from ..simulation import Simulation
     scene, n_star, method = spec["scene"], int(spec["n_star"]), spec["method"]
     seed = int(spec.get("seed", cfg.seed))
@@ -188,8 +188,6 @@ def compare(spec: dict, cfg: EvalConfig, is_ref: bool) -> dict:
     t0 = time.perf_counter()
     if is_ref:
         img = ref_img                     # HiRes against itself: the metric's sanity check (capped)
-        from ..scenes import load_scene
-        fov_y = load_scene(scene).camera.fov_y_deg
     else:
         ck = np.load(ref_dir / "checkpoint.npz")
         sim = Simulation(scene, n_star=n_star, method=method, seed=seed, arch=cfg.arch, gaze=cfg.gaze,
@@ -200,8 +198,8 @@ def compare(spec: dict, cfg: EvalConfig, is_ref: bool) -> dict:
             compare_rows.append(sim.step().row())     # the frames after the conversion, for diagnosis
         shaded = renderer_for(sim.scene, "shaded", False, W, H, sim.cfg.n_levels)
         img = _render(shaded, sim.state())
-        fov_y = camera_for(sim.scene, W, H).fov_y_deg
-    fovea_px = fovea_radius_px(fov_y, H, cfg.fovea_deg)
+    from ..scenes import load_scene
+    fovea_px = fovea_radius_px(load_scene(scene).camera.fov_y_deg, H, cfg.fovea_deg)   # camera_for's field of view
     write_png(out / "compare.png", img)
     q = quality(ref_img, img, sal, gaze_px, fovea_px)
     return {"quality": q, "conversion": conversion, "compare_rows": compare_rows,
