@@ -44,6 +44,8 @@ methods only where their intervals do not overlap, a tie otherwise (one seed: th
 executors: local runs the jobs here one after the other; dask runs each job (still one process) as a
 Dask task, HiRes of a (scene, n*, seed) before the methods compared with it, on a LocalCluster of
 --workers here or on the cluster at --scheduler (e.g. dask-jobqueue on Slurm/PBS: docs/eval.md).
+merge: machines without a shared file system (or sessions one after the other) run some of the seeds
+each; --merge DIR takes another's finished groups (their rows, runs.md's times) into the tables.
 FLIP (Table 1) and the dask executor need the eval extra: pip install 'vipfluid[eval]'."""
 
 
@@ -74,6 +76,9 @@ def add_parser(sub) -> None:
                    help="--executor dask: jobs at once on a LocalCluster here (default 2)")
     e.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="run the jobs on the Dask cluster at ADDRESS (tcp://host:8786; implies --executor dask)")
+    e.add_argument("--merge", action="append", default=[], metavar="DIR",
+                   help="take in the finished (scene, n*, seed) groups of DIR (another evaluation of the same "
+                        "configuration, or one published by scripts/publish_eval.py) instead of running them; repeatable")
     e.add_argument("--out", required=True)
     e.add_argument("--force", action="store_true", help="start again in a DIR that holds another evaluation")
     e.add_argument("--report", action="store_true",
@@ -102,7 +107,7 @@ def run(args) -> int:
     try:
         s = run_eval(cfg, args.out, force=args.force, progress=not args.quiet, report_only=args.report,
                      command="vipfluid " + " ".join(sys.argv[1:]), executor=args.executor, workers=args.workers,
-                     scheduler=args.scheduler)
+                     scheduler=args.scheduler, merge=args.merge)
     except EvalError as err:
         print(f"vipfluid: error: {err}", file=sys.stderr)
         return 1

@@ -26,6 +26,7 @@ from pathlib import Path
 from ..config import ConfigError
 from .config import EvalConfig
 from .executors import EvalError, Job, LocalExecutor, get_executor, run_job
+from .groups import merged
 from .layout import LAYOUT, job_dir, migrate_single_seed
 
 __all__ = ["EvalError", "Job", "finished", "jobs", "prepare", "run_eval", "run_job", "upgrade_layout"]
@@ -50,14 +51,12 @@ def _same_runs(have: dict | None, cfg: EvalConfig) -> bool:
     another one."""
     if have is None:
         return False
+    from .groups import runs_identity
     try:
-        old = EvalConfig.model_validate(have).identity()
+        old = runs_identity(EvalConfig.model_validate(have))
     except ValueError:
         return False
-    new = cfg.identity()
-    for key in ("seeds", "seed", "seeds_at", "scenes", "n_stars", "methods"):
-        old.pop(key, None), new.pop(key, None)
-    return old == new
+    return old == runs_identity(cfg)
 
 
 def upgrade_layout(out: Path, stored: dict) -> None:
@@ -92,15 +91,33 @@ def prepare(cfg: EvalConfig, out: Path, force: bool) -> None:
     write_json_atomic(meta, {"config": want, "layout": LAYOUT, "machine": machine_info()})
 
 
+def group_finished(cfg: EvalConfig, out: Path, scene: str, n_star: int, seed: int) -> bool:
+    """Every method of the (scene, n*, seed) has finished here."""
+    return all(finished(out, (scene, n_star, seed, m)) for m in cfg.methods)
+
+
+def _merge(cfg: EvalConfig, out: Path, sources) -> list[str]:
+    from .groups import merge as merge_groups
+    took = merge_groups(cfg, out, sources, lambda *g: group_finished(cfg, out, *g)) if sources else []
+    if took:
+        print(f"merged {len(took)} finished group(s): {', '.join(took)}", file=sys.stderr)
+    return took
+
+
 def run_eval(cfg: EvalConfig, out, force: bool = False, progress: bool = True, command: str = "",
              report_only: bool = False, executor: str = "local", workers: int | None = None,
-             scheduler: str | None = None) -> dict:
+             scheduler: str | None = None, merge=()) -> dict:
     """Run the evaluation's unfinished jobs (none with ``report_only``) on ``executor`` (local:
     here, in order; dask: a LocalCluster of ``workers`` or the cluster at ``scheduler``), then
-    write its tables, figures and report from every finished scene and n*."""
+    write its tables, figures and report from every finished scene and n*. ``merge``: evaluation
+    directories (or published ones) of the same configuration whose finished groups are taken in
+    instead of run here (eval/groups.py)."""
     from ..metrics.flip import require_flip
+    from .groups import find_groups
     out = Path(out)
     require_flip()                                  # Table 1's FLIP rows: fail before anything runs
+    for src in merge:
+        find_groups(src)                            # a bad --merge fails before anything is written
     if report_only:
         from .report import aggregate
         if not (out / "eval.json").exists():
@@ -111,13 +128,15 @@ def run_eval(cfg: EvalConfig, out, force: bool = False, progress: bool = True, c
             from ..io.output import write_json_atomic
             upgrade_layout(out, meta)
             write_json_atomic(out / "eval.json", {**meta, "layout": LAYOUT})
+        _merge(stored, out, merge)
         return aggregate(stored, out, command=command)
     ex = get_executor(executor, workers=workers, scheduler=scheduler)   # checks dask before anything is written
     prepare(cfg, out, force)
     if not isinstance(ex, LocalExecutor):
         out = out.resolve()                         # the workers may run elsewhere (a shared file system)
+    _merge(cfg, out, merge)
     todo = jobs(cfg)
-    done = [j for j in todo if finished(out, j)]
+    done = [j for j in todo if finished(out, j) or merged(out, *j[:3])]
     bar = None
     if progress:
         from tqdm import tqdm

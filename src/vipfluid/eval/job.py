@@ -148,9 +148,11 @@ def run(spec: dict) -> dict:
     run_s = time.perf_counter() - t0
     if is_ref:
         ref_frames.flush()
-    import platform
+    from ..io.output import machine_info
+    info = machine_info()
     result = {"scene": scene, "n_star": n_star, "seed": seed, "method": method, "rows": rows, "ssim_per_frame": ssims,
-              "run_s": run_s, "arch": sim.arch, "host": platform.node(),
+              "run_s": run_s, "arch": sim.arch, "host": info["hostname"], "cpu": info.get("cpu_model"),
+              "code": info.get("git_commit"),
               "temporal": sim.temporal_cfg.model_dump(mode="json"), "config": sim.describe()}
     del sim
     result.update(compare(spec, cfg, is_ref))

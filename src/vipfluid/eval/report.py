@@ -179,6 +179,7 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
     """Tables 1 and 2 (mean and interval over the seeds finished so far), the compared frames,
     the figures (first finished seed), paper.md and report.md."""
     from ..io.output import machine_info, write_atomic
+    from .groups import merged, merged_figures, write_group
     from .job import current
     from .layout import compare_dir, job_dir
     info = json.loads((out / "eval.json").read_text()).get("machine") or machine_info()
@@ -189,6 +190,7 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
     fig_links = []
     missing = []
     old_refs, ppds, hosts, clock = [], set(), set(), None
+    codes, merged_in = set(), []
     for scene in cfg.scenes:
         for n in cfg.n_stars:
             tag = f"{scene}@{n}"
@@ -196,7 +198,20 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
             s2: dict[str, dict[int, dict]] = {m: {} for m in cfg.methods}
             for seed in cfg.seeds_for(n):
                 if not all(current(job_dir(out, scene, n, seed, m) / "result.json", m) for m in cfg.methods):
-                    missing.append(f"{tag} seed {seed}")     # not finished yet (--report on a partial evaluation)
+                    g = merged(out, scene, n, seed)
+                    if g is None:
+                        missing.append(f"{tag} seed {seed}")     # not finished yet (--report on a partial evaluation)
+                        continue
+                    # ---- a group merged from another evaluation (eval/groups.py): its rows as they are
+                    for m in cfg.methods:
+                        s1[m][seed], s2[m][seed] = g["table1"][m], g["table2"][m]
+                    runs = g.get("runs") or {}
+                    run_s += sum(r.get("run_s") or 0.0 for m, r in runs.items() if m in cfg.methods)
+                    hosts.update(r["host"] for m, r in runs.items() if m in cfg.methods and r.get("host"))
+                    clock = clock or g.get("temporal")
+                    ppds.add(round(g["flip_ppd"], 2)) if g.get("flip_ppd") else None
+                    codes.add(g.get("code") or "?")
+                    merged_in.append(f"{tag} seed {seed}")
                     continue
                 res = {m: json.loads((job_dir(out, scene, n, seed, m) / "result.json").read_text())
                        for m in cfg.methods}
@@ -229,8 +244,17 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
                     shutil.copyfile(job_dir(out, scene, n, seed, m) / "compare.png", cdir / f"{m}.png")
                 if not any(t == tag for t, _ in fig_links):          # the figures: the first finished seed
                     fig_links.append((tag, _figures(cfg, out, scene, n, seed, res, rows, figs)))
+                code = res["hires"].get("code") or info.get("git_commit")
+                codes.add(code or "?")
+                write_group(cfg, out, scene, n, seed, s1_rows(s1, seed), s1_rows(s2, seed),
+                            {m: {"run_s": r.get("run_s"), "host": r.get("host"),
+                                 "cpu": r.get("cpu") or _cpu_txt(job_dir(out, scene, n, seed, m))}
+                             for m, r in res.items()},
+                            res["hires"]["temporal"], qual["hires"]["flip_ppd"], code)
             if not s1["hires"]:
                 continue
+            if not any(t == tag for t, _ in fig_links) and merged_figures(out, tag):
+                fig_links.append((tag, merged_figures(out, tag)))     # no seed ran here: the merged figures
             t1.extend(over_seeds(s1[m], T1_METRICS) for m in cfg.methods)
             t2.extend(over_seeds(s2[m], T2_METRICS) for m in cfg.methods)
     if not t2:
@@ -269,6 +293,10 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
              "- Compared frames: `compare/SCENE@N/seedS/reference.png` and `METHOD.png` (recompute the metrics with any tool)",
              "- Configuration and machine: [eval.json](eval.json); each run's full configuration and per-frame "
              "statistics: `runs/SCENE@N/seedS/METHOD/result.json`", ""]
+    if merged_in:
+        lines += [f"**Merged:** {len(merged_in)} group(s) were run elsewhere and merged in (`--merge`; their "
+                  f"rows as they were, no compared frames here): {', '.join(merged_in)}. Code versions of all "
+                  f"groups: {', '.join(sorted(codes))}.", ""]
     if missing:
         lines += [f"**Partial evaluation:** not finished yet: {', '.join(missing)} (rerun the command to resume).", ""]
     lines.append(Path(p1["md"]).read_text())
@@ -277,4 +305,15 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
         lines += [f"## {tag}", ""] + [f"![{p.stem}](figures/{p.name})" for p in paths] + [""]
     report = "\n".join(lines)
     write_atomic(out / "report.md", lambda tmp: Path(tmp).write_text(report))
-    return {"table1": t1, "table2": t2, "report": str(out / "report.md"), "missing": missing}
+    return {"table1": t1, "table2": t2, "report": str(out / "report.md"), "missing": missing, "merged": merged_in}
+
+
+def s1_rows(per_method: dict, seed: int) -> dict:
+    """One seed's row of every method (a group file's table1 / table2)."""
+    return {m: rows[seed] for m, rows in per_method.items() if seed in rows}
+
+
+def _cpu_txt(d: Path) -> str | None:
+    """The CPU model a session wrote beside a run made before result.json had one."""
+    p = d / "cpu.txt"
+    return p.read_text().split(";")[0].strip() or None if p.exists() else None

@@ -1,0 +1,126 @@
+"""Copy a finished (or partial) `vipfluid eval` directory into the repository, small enough to track.
+
+    python scripts/publish_eval.py --src runs/eval --dst docs/results/eval-paper
+
+Copies the tables (md, csv, json), paper.md, report.md and eval.json as they are; the figures as
+128-colour PNG (plots: series, Figure 6) or JPEG (image grids: Figures 7 and 8, quality 72), with
+report.md's links rewritten to them; and writes runs.md: every run's machine time (run_s) and host, one row per (scene, n*, seed). The compared frames themselves (compare/, lossless PNG,
+what Table 1 was computed on) are not copied: Figure 8 shows them side by side, and rerunning
+`vipfluid eval --report` on the evaluation directory rewrites them. Every finished group's file
+(eval/groups.py) goes to groups/SCENE@N/seedS.json: a later evaluation takes them in with
+`vipfluid eval ... --merge DST` and runs only the groups still missing. Publishing refuses to drop a
+group that DST holds and the source lacks (merge DST into the source first).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import shutil
+from pathlib import Path
+
+TEXT = ("table1.md", "table1.csv", "table1.json", "table2.md", "table2.csv", "table2.json", "paper.md", "eval.json")
+GRIDS = ("figure7", "figure8")          # photographs of the fluid: JPEG
+
+
+def _convert(src: Path, dst_dir: Path, quality: int) -> Path:
+    from PIL import Image
+    img = Image.open(src).convert("RGB")
+    if any(src.stem.endswith(g) for g in GRIDS):
+        out = dst_dir / (src.stem + ".jpg")
+        img.save(out, quality=quality, optimize=True)
+    else:
+        out = dst_dir / src.name
+        img.quantize(colors=128, method=Image.Quantize.MEDIANCUT).save(out, optimize=True)
+    return out
+
+
+def runs_table(groups: list[dict]) -> str:
+    """Markdown: run_s of every finished run, by (scene, n*, seed), methods in the paper's order,
+    from the group files (merged groups included)."""
+    methods = ("hires", "lores", "fovfluid", "vip", "vip-tsp")
+    lines = ["# The runs behind the tables", "",
+             "Machine time of each run (`run_s`: the 200 frames from the initial state, rendering and "
+             "per-frame SSIM included; the 5 compared frames after the checkpoint not), its host and CPU, from "
+             "each group file (groups/SCENE@N/seedS.json); code: the commit the group ran at (eval.json's "
+             "`machine.git_commit` for groups whose runs did not record it). A (scene, n*, seed) is one machine: "
+             "its wall-clock speed-ups are ratios within it.", "",
+             "| scene@n* | seed | " + " | ".join(methods) + " | sum (h) | host | CPU | code |",
+             "|---|---:|" + "---:|" * len(methods) + "---:|---|---|---|"]
+    total = 0.0
+    for g in sorted(groups, key=lambda g: (g["scene"], g["n_star"], g["seed"])):
+        runs = g.get("runs") or {}
+        s = sum(r.get("run_s") or 0.0 for r in runs.values())
+        total += s
+        hosts = sorted({r["host"] for r in runs.values() if r.get("host")})
+        cpus = sorted({r["cpu"] for r in runs.values() if r.get("cpu")})
+        cells = [f"{runs[m]['run_s']:.0f}" if runs.get(m, {}).get("run_s") is not None else "–" for m in methods]
+        lines.append(f"| {g['scene']}@{g['n_star']} | {g['seed']} | " + " | ".join(cells)
+                     + f" | {s / 3600:.2f} | {', '.join(hosts) or '?'} | {', '.join(cpus) or '?'} | {(g.get('code') or '?')[:12]} |")
+    lines += ["", f"All finished runs: {total / 3600:.2f} h of machine time.", ""]
+    return "\n".join(lines)
+
+
+def _groups(src: Path) -> dict[str, tuple[Path, dict]]:
+    """The group files of an evaluation directory or a published one, by SCENE@N/seedS."""
+    out = {}
+    for p in sorted(src.glob("runs/*@*/seed*/group.json")):
+        out[f"{p.parent.parent.name}/{p.parent.name}"] = (p, json.loads(p.read_text()))
+    for p in sorted(src.glob("groups/*@*/seed*.json")):
+        out.setdefault(f"{p.parent.name}/{p.stem}", (p, json.loads(p.read_text())))
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--src", required=True, type=Path, help="the evaluation directory (vipfluid eval --out)")
+    ap.add_argument("--dst", required=True, type=Path, help="where in the repository")
+    ap.add_argument("--jpeg-quality", type=int, default=72)
+    a = ap.parse_args(argv)
+    if not (a.src / "report.md").exists():
+        ap.error(f"--src: {a.src} has no report.md (run vipfluid eval --report on it first)")
+    groups = _groups(a.src)
+    dropped = sorted(set(_groups(a.dst)) - set(groups)) if a.dst.exists() else []
+    if dropped:
+        ap.error(f"--dst: {a.dst} holds group(s) that {a.src} lacks ({', '.join(dropped)}); take them in first: "
+                 f"vipfluid eval ... --merge {a.dst} --out {a.src}")
+    a.dst.mkdir(parents=True, exist_ok=True)
+    (a.dst / "figures").mkdir(exist_ok=True)
+    for name in TEXT:
+        if (a.src / name).exists():
+            shutil.copyfile(a.src / name, a.dst / name)
+    for key, (p, g) in groups.items():
+        q = a.dst / "groups" / f"{key}.json"
+        q.parent.mkdir(parents=True, exist_ok=True)
+        if p.resolve() != q.resolve():
+            g = {k: v for k, v in g.items() if k != "merged_from"} | (
+                {"merged_from": _rel(g["merged_from"])} if g.get("merged_from") else {})
+            q.write_text(json.dumps(g, indent=1) + "\n")
+    renamed = {}
+    for f in sorted((a.src / "figures").glob("*.jpg")):      # merged in already published
+        shutil.copyfile(f, a.dst / "figures" / f.name)
+        renamed[f.name] = f.name
+    for f in sorted((a.src / "figures").glob("*.png")):
+        out = _convert(f, a.dst / "figures", a.jpeg_quality)
+        renamed[f.name] = out.name
+    report = (a.src / "report.md").read_text()
+    report = re.sub(r"\(figures/([^)]+\.png)\)", lambda m: f"(figures/{renamed.get(m.group(1), m.group(1))})", report)
+    (a.dst / "report.md").write_text(report)
+    (a.dst / "runs.md").write_text(runs_table([g for _, g in groups.values()]))
+    size = sum(p.stat().st_size for p in a.dst.rglob("*") if p.is_file())
+    print(f"wrote {a.dst}: {len(renamed)} figures, {size / 1e6:.2f} MB")
+    return 0
+
+
+def _rel(path: str) -> str:
+    """A merged group's source, relative to the working directory where it lies below it (the
+    repository), so that a published file names no one's home directory."""
+    p = Path(path)
+    try:
+        return str(p.relative_to(Path.cwd()))
+    except ValueError:
+        return str(Path(*p.parts[-4:])) if p.is_absolute() else path
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
