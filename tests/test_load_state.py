@@ -42,3 +42,23 @@ def test_the_conversion_to_lores_does_not_spray(jet):
     assert conv["unconverted"] <= 0.05 * conv["particles"]
     speed = max(lo.step().max_speed for _ in range(3))
     assert speed <= 1.1 * ref, (speed, ref)
+
+
+def test_the_conversion_marks_the_particles_it_made(jet):
+    """HiRes -> FovFluid: the XSPH boost of the conversion's blend lies on exactly the particles
+    merges made (every particle coarser than the checkpoint's level 0), whatever order the
+    relaxation's sort left; no particle reads a negative δ; and each particle got the level its
+    own target asked for (the targets, computed in the sorted order, follow the particles).
+    Before, the boost and the targets were indexed in another order than the particles'."""
+    sim, state, t, f = jet
+    fov = Simulation("jet-impact", n_star=1000, method="fovfluid", seed=0, capacity=len(state["x"]) + 1024)
+    fov.load_state(state, t, f)
+    fov.solver.measure_density()                      # completes the conversion's pending blend
+    n = fov.particles.n
+    level = fov.particles.level.to_numpy()[:n]
+    boost = fov.solver.xsph_boost.to_numpy()[:n]
+    assert 0 < (level > 0).sum() < n
+    assert ((boost > 0) == (level > 0)).all()
+    assert fov.solver.rho_off.to_numpy()[:n].min() >= 0.0
+    target = fov._targets(fov.gaze.sample(fov.time, fov.camera), hysteresis=False).to_numpy()[:n]
+    assert (level <= target).mean() >= 0.97, (level <= target).mean()     # never coarser than asked

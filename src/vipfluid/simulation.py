@@ -400,6 +400,8 @@ class Simulation:
         if convert and self.method.adaptive:
             self.solver.relax(1)                                  # densities of this state (f_T, Eq. 6)
             target = self._targets(self.gaze.sample(self.time, self.camera), hysteresis=False).to_numpy()[: len(x)]
+            order = self.particles.pid.to_numpy()[: len(x)]       # the relaxation sorted the particles:
+            x, v, level = x[order], v[order], level[order]        # the targets are in that order (pid = input index)
         if convert and (target > level).any():
             x, v, level, made = coarsen(x, v, level, target, self.table.radius, merged=True)
             self._set_particles(x, v, level, time, frame)
@@ -412,18 +414,29 @@ class Simulation:
 
     def _blend_conversion(self, made: np.ndarray) -> None:
         """The conversion as an event (pbf.py's blending): the state before it was a solved HiRes
-        frame, so each particle's reference constraint is 0 and δ_i is what the conversion changed
-        of its density, decaying over the blend time; the particles merges made get the XSPH boost.
-        Without it the merged state's compression (2-3 % of it at the interfaces, the leftovers'
-        neighbourhoods) is corrected in one substep, which sprays."""
+        frame, so each particle read no constraint before it: its reference is min(ρ_i/ρ0 - 1, 0)
+        and δ_i = max(ρ_i/ρ0 - 1, 0), the compression the conversion made, decaying over the blend
+        time; the particles merges made get the XSPH boost. Without it the merged state's
+        compression (2-3 % of it at the interfaces, the leftovers' neighbourhoods) is corrected in
+        one substep, which sprays. An under-dense particle (the free surface, where the coarse
+        kernel reaches further into the air) keeps δ = 0: the constraint is compression only, and
+        a negative δ would make it resist compression from its deficit on (a stiffer surface).
+        ``made`` is in coarsen's order, which the relaxation's sort changed: it follows the pids
+        (docs/decisions/eval-conversion.md)."""
         import taichi as ti
         from .adaptivity.config import AdaptivityConfig
         cap = self.capacity
         if getattr(self, "_conversion_fields", None) is None:    # once per Simulation, not per load
             self._conversion_fields = (ti.field(ti.f32, cap), ti.field(ti.i32, cap))
-        ref, since = self._conversion_fields                   # ref stays 0: the reference frame was solved
+        ref, since = self._conversion_fields
+        self.solver.measure_density()                          # ρ at x, in the particles' present order
+        n = self.particles.n
+        made = np.asarray(made, bool)[self.particles.pid.to_numpy()[:n]]   # pid = index in coarsen's output
+        r = np.zeros(cap, np.float32)
+        r[:n] = np.minimum(self.solver.rho.to_numpy()[:n] / self.table.rest_density - 1.0, 0.0)
+        ref.from_numpy(r)
         s = np.ones(cap, np.int32)
-        s[: len(made)] = np.where(made, 0, 1)
+        s[:n] = np.where(made, 0, 1)
         since.from_numpy(s)
         boost = self.adapt.cfg.blend_xsph if self.adapt else AdaptivityConfig().blend_xsph
         self.solver.defer_blend(ref, since, boost)

@@ -161,12 +161,13 @@ def run(spec: dict) -> dict:
     return result
 
 
-COMPARE_VERSION = 2
+COMPARE_VERSION = 3
 """Version of Table 1's comparison in a result.json (``compare_version``; none: 1). 2: a fresh
 Simulation per comparison, the emitters' phase taken from the checkpoint, the conversion's
-leftovers paired and the conversion blended as an event (docs/decisions/eval-conversion.md). A
-run with an older comparison is compared again (:func:`recompare`), its run from the initial
-state kept."""
+leftovers paired and the conversion blended as an event (docs/decisions/eval-conversion.md). 3:
+the conversion's targets and XSPH boost on the particles they belong to (the relaxation's sort had
+moved them), no negative δ for under-dense particles. A run with an older comparison is compared
+again (:func:`recompare`), its run from the initial state kept."""
 
 
 def compare(spec: dict, cfg: EvalConfig, is_ref: bool) -> dict:

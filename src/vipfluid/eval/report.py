@@ -209,7 +209,8 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
                     run_s += sum(r.get("run_s") or 0.0 for m, r in runs.items() if m in cfg.methods)
                     hosts.update(r["host"] for m, r in runs.items() if m in cfg.methods and r.get("host"))
                     clock = clock or g.get("temporal")
-                    ppds.add(round(g["flip_ppd"], 2)) if g.get("flip_ppd") else None
+                    if g.get("flip_ppd"):
+                        ppds.add(round(g["flip_ppd"], 2))
                     codes.add(g.get("code") or "?")
                     merged_in.append(f"{tag} seed {seed}")
                     continue
@@ -246,7 +247,7 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
                     fig_links.append((tag, _figures(cfg, out, scene, n, seed, res, rows, figs)))
                 code = res["hires"].get("code") or info.get("git_commit")
                 codes.add(code or "?")
-                write_group(cfg, out, scene, n, seed, s1_rows(s1, seed), s1_rows(s2, seed),
+                write_group(cfg, out, scene, n, seed, seed_rows(s1, seed), seed_rows(s2, seed),
                             {m: {"run_s": r.get("run_s"), "host": r.get("host"),
                                  "cpu": r.get("cpu") or _cpu_txt(job_dir(out, scene, n, seed, m))}
                              for m, r in res.items()},
@@ -308,7 +309,7 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
     return {"table1": t1, "table2": t2, "report": str(out / "report.md"), "missing": missing, "merged": merged_in}
 
 
-def s1_rows(per_method: dict, seed: int) -> dict:
+def seed_rows(per_method: dict, seed: int) -> dict:
     """One seed's row of every method (a group file's table1 / table2)."""
     return {m: rows[seed] for m, rows in per_method.items() if seed in rows}
 
