@@ -164,7 +164,7 @@ def test_quick_preset_tables_are_complete_and_sane(quick):
     # The quick preset's salient region is ~700 px (n* = 500, 40 frames). vip led LoRes there on
     # an AMD EPYC; on an Intel Xeon LoRes led by 0.05 dB (22.24 against 22.19): the CPUs' float
     # results differ and the runs diverge. LoRes must not be clearly better; at the paper preset
-    # vip leads by 0.5 dB on SingleDam (docs/results/eval-paper-16000/). vip's spray
+    # vip leads LoRes by 1.9 dB on SingleDam (docs/results/eval-paper/, n* = 16k, seed 0). vip's spray
     # (docs/results/vip-adapt-energy.md) is why the lead is this small.
     assert t1["lores"]["psnr_salient"] < t1["vip"]["psnr_salient"] + 0.25
     assert t2["hires"]["particles_mean"] > t2["vip"]["particles_mean"] > t2["lores"]["particles_mean"]

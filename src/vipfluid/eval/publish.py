@@ -42,8 +42,8 @@ def runs_table(groups: list[dict]) -> str:
     lines = ["# The runs behind the tables", "",
              "Machine time of each run (`run_s`: the 200 frames from the initial state, rendering and "
              "per-frame SSIM included; the 5 compared frames after the checkpoint not), its host and CPU, from "
-             "each group file (groups/SCENE@N/seedS.json); code: the commit the group ran at (eval.json's "
-             "`machine.git_commit` for groups whose runs did not record it). A (scene, n*, seed) is one machine: "
+             "each group file (groups/SCENE@N/seedS.json); code: the commits its runs ran at ('?': a run "
+             "made before runs recorded it; each run's `compare_version` in the group file says which comparison Table 1 took, eval/job.py). A (scene, n*, seed) is one machine: "
              "its wall-clock speed-ups are ratios within it.", "",
              "| scene@n* | seed | " + " | ".join(methods) + " | sum (h) | host | CPU | code |",
              "|---|---:|" + "---:|" * len(methods) + "---:|---|---|---|"]
@@ -56,9 +56,15 @@ def runs_table(groups: list[dict]) -> str:
         cpus = sorted({r["cpu"] for r in runs.values() if r.get("cpu")})
         cells = [f"{runs[m]['run_s']:.0f}" if runs.get(m, {}).get("run_s") is not None else "–" for m in methods]
         lines.append(f"| {g['scene']}@{g['n_star']} | {g['seed']} | " + " | ".join(cells)
-                     + f" | {s / 3600:.2f} | {', '.join(hosts) or '?'} | {', '.join(cpus) or '?'} | {(g.get('code') or '?')[:12]} |")
+                     + f" | {s / 3600:.2f} | {', '.join(hosts) or '?'} | {', '.join(cpus) or '?'} | {_codes(g)} |")
     lines += ["", f"All finished runs: {total / 3600:.2f} h of machine time.", ""]
     return "\n".join(lines)
+
+
+def _codes(g: dict) -> str:
+    """The commits the group's runs ran at (short; '?' for runs that did not record one)."""
+    codes = sorted({(r.get("code") or "?")[:9] for r in (g.get("runs") or {}).values()})
+    return ", ".join(codes) if codes else (g.get("code") or "?")[:9]
 
 
 def _groups(src: Path) -> dict[str, tuple[Path, dict]]:
