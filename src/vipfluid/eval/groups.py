@@ -63,8 +63,9 @@ def merged(out: Path, scene: str, n_star: int, seed: int) -> dict | None:
     return g if g.get("merged_from") else None
 
 
-def find_groups(src: Path) -> list[tuple[Path, dict]]:
-    """Every group file under an evaluation directory or a published one."""
+def find_groups(src: Path, required: bool = True) -> list[tuple[Path, dict]]:
+    """Every group file under an evaluation directory or a published one (none: an error where
+    ``required``)."""
     src = Path(src)
     if not src.is_dir():
         raise ConfigError(f"--merge: {src} is not a directory")
@@ -81,7 +82,7 @@ def find_groups(src: Path) -> list[tuple[Path, dict]]:
         if g["group_version"] != GROUP_VERSION:
             raise ConfigError(f"--merge: {p}: group_version {g['group_version']}, expected {GROUP_VERSION}")
         out.append((p, g))
-    if not out:
+    if not out and required:
         raise ConfigError(f"--merge: {src} holds no group files (runs/SCENE@N/seedS/{GROUP_FILE} or "
                           "groups/SCENE@N/seedS.json; vipfluid eval writes them with its tables)")
     return out

@@ -68,12 +68,12 @@ def _codes(g: dict) -> str:
 
 
 def _groups(src: Path) -> dict[str, tuple[Path, dict]]:
-    """The group files of an evaluation directory or a published one, by SCENE@N/seedS."""
+    """The group files of an evaluation directory or a published one (groups.find_groups), by
+    SCENE@N/seedS; an evaluation directory's own runs/ file before a published copy of it."""
+    from .groups import find_groups
     out = {}
-    for p in sorted(src.glob("runs/*@*/seed*/group.json")):
-        out[f"{p.parent.parent.name}/{p.parent.name}"] = (p, json.loads(p.read_text()))
-    for p in sorted(src.glob("groups/*@*/seed*.json")):
-        out.setdefault(f"{p.parent.name}/{p.stem}", (p, json.loads(p.read_text())))
+    for p, g in find_groups(src, required=False):
+        out.setdefault(f"{g['scene']}@{g['n_star']}/seed{g['seed']}", (p, g))
     return out
 
 
@@ -85,8 +85,12 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     if not (a.src / "report.md").exists():
         ap.error(f"--src: {a.src} has no report.md (run vipfluid eval --report on it first)")
-    groups = _groups(a.src)
-    dropped = sorted(set(_groups(a.dst)) - set(groups)) if a.dst.exists() else []
+    from ..config import ConfigError
+    try:
+        groups = _groups(a.src)
+        dropped = sorted(set(_groups(a.dst)) - set(groups)) if a.dst.exists() else []
+    except ConfigError as err:
+        ap.error(str(err).removeprefix("--merge: "))
     if dropped:
         ap.error(f"--dst: {a.dst} holds group(s) that {a.src} lacks ({', '.join(dropped)}); take them in first: "
                  f"vipfluid eval ... --merge {a.dst} --out {a.src}")

@@ -255,8 +255,10 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
                             res["hires"]["temporal"], qual["hires"]["flip_ppd"], code)
             if not s1["hires"]:
                 continue
-            if not any(t == tag for t, _ in fig_links) and merged_figures(out, tag):
-                fig_links.append((tag, merged_figures(out, tag)))     # no seed ran here: the merged figures
+            if not any(t == tag for t, _ in fig_links):
+                came = merged_figures(out, tag)                      # no seed ran here: the merged figures
+                if came:
+                    fig_links.append((tag, came))
             t1.extend(over_seeds(s1[m], T1_METRICS) for m in cfg.methods)
             t2.extend(over_seeds(s2[m], T2_METRICS) for m in cfg.methods)
     if not t2:
