@@ -52,6 +52,10 @@ def test_merged_groups_join_the_tables_and_are_not_run_again(tmp_path, capsys):
     report = (c / "report.md").read_text()
     for name in ("series.png", "figure7.jpg", "figure8.jpg", "figure6.png"):
         assert f"figures/single-dam@200-{name}" in report and (c / "figures" / f"single-dam@200-{name}").exists()
+    # republishing what the destination holds already rewrites none of its group files or figures
+    kept = {q: q.read_bytes() for d in ("groups", "figures") for q in (pub / d).rglob("*") if q.is_file()}
+    assert publish(["--src", str(c), "--dst", str(pub)]) == 0
+    assert {q: q.read_bytes() for q in kept} == kept
     # publishing a source that lacks a group the destination holds is refused (nothing is lost)
     before = (pub / "runs.md").read_text()
     with pytest.raises(SystemExit) as e:
@@ -82,3 +86,25 @@ def test_merge_refuses_another_configuration_and_broken_files(tmp_path):
     with pytest.raises(ConfigError, match="holds no group files"):
         run_eval(cfg, out, progress=False, merge=[empty])
     assert not (out / "runs").exists()                    # nothing ran, nothing half-written
+
+
+def test_a_group_is_reported_as_soon_as_it_finishes(tmp_path, monkeypatch):
+    """An evaluation that stops in its second group (here a failure; a session's end alike) has
+    already written the first group's file and a report with it: it can be published."""
+    from vipfluid.eval import executors
+    real = executors.run_job
+
+    def run_job(cfg, out, scene, n_star, seed, method, threads=None):
+        if seed == 1:
+            assert (out / "runs" / "single-dam@200" / "seed0" / "group.json").exists()
+            raise executors.EvalError("single-dam@200 seed 1 hires failed (exit 1): stopped here")
+        return real(cfg, out, scene, n_star, seed, method, threads=threads)
+
+    monkeypatch.setattr(executors, "run_job", run_job)
+    out = tmp_path / "e"
+    with pytest.raises(executors.EvalError, match="stopped here"):
+        run_eval(eval_config("quick", seeds=[0, 1], **KW), out, progress=False)
+    assert json.loads((out / "runs" / "single-dam@200" / "seed0" / "group.json").read_text())["seed"] == 0
+    assert _rows(out, "table1")["lores"]["seeds"] == [0]
+    assert "single-dam@200 seed 1" in (out / "report.md").read_text()
+    assert publish(["--src", str(out), "--dst", str(tmp_path / "pub")]) == 0

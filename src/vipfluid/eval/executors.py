@@ -8,6 +8,8 @@ one started by dask-jobqueue on Slurm or PBS; the workers must see the same file
 vipfluid installed). The methods of a (scene, n*, seed) depend on its HiRes task: they read its
 checkpoint and reference. A failed job fails its dependants only; the others run on, and the
 first failure is raised at the end (one line), the finished runs kept for a rerun to resume.
+Both call ``on_done(job)`` after each finished job (the harness writes the report of every
+(scene, n*, seed) group as soon as its last job is in).
 """
 from __future__ import annotations
 
@@ -76,7 +78,7 @@ class LocalExecutor:
     def describe(self) -> str:
         return "local (one job after the other)"
 
-    def run(self, cfg: EvalConfig, out: Path, todo: list[Job], bar=None) -> int:
+    def run(self, cfg: EvalConfig, out: Path, todo: list[Job], bar=None, on_done=None) -> int:
         ran = 0
         for job in todo:
             if bar:
@@ -84,6 +86,8 @@ class LocalExecutor:
             ran += run_job(cfg, out, *job)
             if bar:
                 bar.update(1)
+            if on_done:
+                on_done(job)
         return ran
 
 
@@ -119,7 +123,7 @@ class DaskExecutor:
                                dashboard_address=None)
         return Client(cluster), cluster
 
-    def run(self, cfg: EvalConfig, out: Path, todo: list[Job], bar=None) -> int:
+    def run(self, cfg: EvalConfig, out: Path, todo: list[Job], bar=None, on_done=None) -> int:
         if not todo:
             return 0
         from distributed import as_completed
@@ -147,6 +151,8 @@ class DaskExecutor:
                 if bar:
                     bar.set_postfix_str(_label(job))
                     bar.update(1)
+                if on_done and f.status != "error":
+                    on_done(job)
         finally:
             client.close()
             if cluster is not None:

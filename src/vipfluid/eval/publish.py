@@ -24,15 +24,38 @@ GRIDS = ("figure7", "figure8")          # photographs of the fluid: JPEG
 
 
 def _convert(src: Path, dst_dir: Path, quality: int) -> Path:
+    """src as a JPEG (GRIDS) or a 128-colour PNG in dst_dir; a file there already with the same
+    pixels is left as it is (republishing does not rewrite figures that did not change)."""
+    import io
+
+    import numpy as np
     from PIL import Image
     img = Image.open(src).convert("RGB")
+    buf = io.BytesIO()
     if any(src.stem.endswith(g) for g in GRIDS):
         out = dst_dir / (src.stem + ".jpg")
-        img.save(out, quality=quality, optimize=True)
+        img.save(buf, format="JPEG", quality=quality, optimize=True)
     else:
         out = dst_dir / src.name
-        img.quantize(colors=128, method=Image.Quantize.MEDIANCUT).save(out, optimize=True)
+        img.quantize(colors=128, method=Image.Quantize.MEDIANCUT).save(buf, format="PNG", optimize=True)
+    if out.exists():
+        with Image.open(out) as old:
+            new = Image.open(io.BytesIO(buf.getvalue()))
+            if old.size == new.size and np.array_equal(np.asarray(old.convert("RGB")), np.asarray(new.convert("RGB"))):
+                return out
+    out.write_bytes(buf.getvalue())
     return out
+
+
+def _same_group(path: Path, g: dict) -> bool:
+    """path holds group g already (whatever either says of where it was merged from)."""
+    if not path.exists():
+        return False
+    try:
+        have = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return False
+    return {k: v for k, v in have.items() if k != "merged_from"} == {k: v for k, v in g.items() if k != "merged_from"}
 
 
 def runs_table(groups: list[dict]) -> str:
@@ -102,7 +125,7 @@ def main(argv=None) -> int:
     for key, (p, g) in groups.items():
         q = a.dst / "groups" / f"{key}.json"
         q.parent.mkdir(parents=True, exist_ok=True)
-        if p.resolve() != q.resolve():
+        if p.resolve() != q.resolve() and not _same_group(q, g):
             g = {k: v for k, v in g.items() if k != "merged_from"} | (
                 {"merged_from": _rel(g["merged_from"])} if g.get("merged_from") else {})
             q.write_text(json.dumps(g, indent=1) + "\n")
