@@ -17,14 +17,11 @@ from pathlib import Path
 import numpy as np
 
 
-def _psnr(img: np.ndarray, ref: np.ndarray, mask: np.ndarray) -> float:
-    mse = ((img.astype(float) - ref) ** 2).mean(axis=2)[mask].mean()
-    return float("inf") if mse == 0 else 10 * np.log10(255.0 ** 2 / mse)
-
-
 def main(argv=None) -> int:
     import imageio.v3 as iio
     from skimage.filters import gaussian
+
+    from vipfluid.metrics.image import psnr, read_png
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("eval_dir", type=Path)
     ap.add_argument("group", help="SCENE@N, e.g. jet-impact@16000")
@@ -36,23 +33,26 @@ def main(argv=None) -> int:
     for p in (cmp_dir / "reference.png", cmp_dir / "mask-salient.png", frames_p):
         if not p.exists():
             ap.error(f"{p} is missing (a finished group of a `vipfluid eval --out` directory, reported)")
-    ref = iio.imread(cmp_dir / "reference.png")[..., :3].astype(float)
+    ref = read_png(cmp_dir / "reference.png")
     m = iio.imread(cmp_dir / "mask-salient.png")
     mask = (m[..., 0] if m.ndim == 3 else m) > 127
     frames = np.load(frames_p, mmap_mode="r")
     k0 = int(np.argmin([np.abs(frames[i].astype(float) - ref).mean() for i in range(len(frames))]))
     print(f"{a.group} seed {a.seed}: the reference is HiRes's frame {k0 + 1}; PSNR@salient against it")
+
+    def score(img) -> float:                       # Table 1's PSNR (metrics.image), in the salient mask
+        return psnr(ref, img, mask).value
     for k in (2, 5, 10):
         if k0 + k < len(frames):
-            print(f"  HiRes, {k:2d} frames later: {_psnr(frames[k0 + k], ref, mask):6.2f} dB")
+            print(f"  HiRes, {k:2d} frames later: {score(frames[k0 + k]):6.2f} dB")
     for meth in a.methods.split(","):
         p = cmp_dir / f"{meth}.png"
         if not p.exists():
             print(f"  {meth}: no compared image", file=sys.stderr)
             continue
-        img = iio.imread(p)[..., :3].astype(float)
-        blur = [_psnr(gaussian(img, sigma=s, channel_axis=2, preserve_range=True), ref, mask) for s in (1.0, 2.0)]
-        print(f"  {meth:9s} sharp {_psnr(img, ref, mask):6.2f} dB, blurred 1 px {blur[0]:6.2f}, 2 px {blur[1]:6.2f}")
+        img = read_png(p)
+        blur = [score(gaussian(img, sigma=s, channel_axis=2)) for s in (1.0, 2.0)]     # floats in [0, 1]
+        print(f"  {meth:9s} sharp {score(img):6.2f} dB, blurred 1 px {blur[0]:6.2f}, 2 px {blur[1]:6.2f}")
     return 0
 
 
