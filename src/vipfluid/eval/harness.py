@@ -143,12 +143,12 @@ def run_eval(cfg: EvalConfig, out, force: bool = False, progress: bool = True, c
         bar = tqdm(total=len(todo), initial=len(done), unit="run", desc="eval", file=sys.stderr)
     t0 = time.perf_counter()
     run = [j for j in todo if j not in done]
-    from .report import aggregate
     try:
         ran = ex.run(cfg, out, run, bar, on_done=_group_reporter(cfg, out, run, command, ex.describe(), bar))
     finally:
         if bar:
             bar.close()
+    from .report import aggregate
     summary = aggregate(cfg, out, command=command, wall_s=time.perf_counter() - t0, ran=ran, executor=ex.describe())
     return summary
 
@@ -159,19 +159,15 @@ def _group_reporter(cfg: EvalConfig, out: Path, run: list[Job], command: str, ex
     now, so that an evaluation stopped later (a session's end, a failure) has published every
     group it finished. A report that fails here is said on stderr and the jobs go on; the final
     report, after the last job, raises as before."""
+    from .report import aggregate
     left: dict[tuple, set] = {}
     for j in run:
         left.setdefault(j[:3], set()).add(j)
-    pending = [len(run)]
 
     def on_done(job: Job) -> None:
-        from .report import aggregate
-        pending[0] -= 1
-        group = left.get(job[:3])
-        if group is None:
-            return
+        group = left[job[:3]]
         group.discard(job)
-        if group or not pending[0]:
+        if group or not any(left.values()):
             return                                  # the group is not done, or the final report follows
         try:
             aggregate(cfg, out, command=command, executor=executor)
