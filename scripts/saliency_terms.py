@@ -2,11 +2,12 @@
 
     python scripts/saliency_terms.py jet-impact --n-star 4000 --frames 60
 
-Runs ``vip`` (gaze "center", 960x540 G-buffer) for the given frames, then bins the live particles
-by gaze eccentricity and by speed (after one fresh saliency evaluation) and prints, per bin, the mean s, the raw terms f_a (Eq. 3-4),
-f_m (Eq. 5) and f_T (Eq. 6-7), how much of s comes from (1 - α)(f_a + f_m) and from α f_T after
-the per-term normalisation (Eq. 1-2, docs/decisions/saliency-term-balance.md), and the mean Eq. 9
-target level with its share at level 0 (the finest). Writes nothing. Not part of the evaluation
+Runs ``vip`` (gaze "center", 960x540 G-buffer) for the given frames, makes one fresh saliency
+evaluation, bins the live particles by gaze eccentricity and by speed and prints, per bin, the mean
+s, the raw terms f_a (Eq. 3-4), f_m (Eq. 5) and f_T (Eq. 6-7), how much of s comes from
+(1 - α)(f_a + f_m) and from α f_T after the per-term normalisation (Eq. 1-2,
+docs/decisions/saliency-term-balance.md), and the mean Eq. 9 target level with its share at level 0
+(the finest). Writes nothing. Not part of the evaluation
 (docs/results/eval-paper/README.md quotes it)."""
 from __future__ import annotations
 
@@ -19,6 +20,7 @@ SPEED_BINS = [(0, 0.3), (0.3, 1), (1, 2), (2, 4), (4, 1e9)]
 
 
 def main(argv=None) -> int:
+    from vipfluid.saliency.terms import eccentricity_deg
     from vipfluid.simulation import Simulation
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("scene")
@@ -45,9 +47,7 @@ def main(argv=None) -> int:
     w_s, w_t, scale = ls["w_s"], ls["w_t"], ls["scale"]
     from_s = w_s * (d["f_a"] + d["f_m"]) / scale
     from_t = w_t * d["f_T"] / scale
-    c = st["x"] - gs.eye
-    g = gs.direction / np.linalg.norm(gs.direction)
-    ecc = np.degrees(np.arctan2(np.linalg.norm(np.cross(c, g), axis=1), c @ g))
+    ecc = eccentricity_deg(st["x"], gs.eye, gs.direction)
     speed = np.linalg.norm(st["v"], axis=1)
     print(f"{a.scene}, n* = {a.n_star}, frame {a.frames}: {n} particles; share of F from f_T "
           f"{from_t.sum() / (from_s.sum() + from_t.sum()):.2f}; s = 1 for {(d['s'] >= 0.999).mean():.2f}")
