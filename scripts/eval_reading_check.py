@@ -20,7 +20,6 @@ READINGS = {"default": {}, "raw": {"term_balance": "raw"}, "a13": {"alpha": 1.0 
 
 
 def main(argv=None) -> int:
-    import vipfluid.simulation as sim_mod
     from vipfluid import backend
     from vipfluid.eval import job
     from vipfluid.eval.config import EvalConfig
@@ -31,17 +30,8 @@ def main(argv=None) -> int:
     ap.add_argument("--reading", choices=sorted(READINGS), default="raw")
     ap.add_argument("--out", type=Path, default=Path("runs/reading-check"))
     a = ap.parse_args(argv)
-    override = READINGS[a.reading]
-    base = sim_mod.Simulation
-
-    class WithReading(base):   # compare() builds its Simulation by name from this module
-        def __init__(self, *args, **kw):
-            if kw.get("method") == "vip":
-                kw["saliency"] = {**(kw.get("saliency") or {}), **override}
-            super().__init__(*args, **kw)
-
-    sim_mod.Simulation = WithReading
     spec = json.loads((a.eval_dir / "runs" / a.group / f"seed{a.seed}" / "vip" / "spec.json").read_text())
+    spec["saliency"] = {**spec.get("saliency", {}), **READINGS[a.reading]}   # the job spec's override (job.make_spec)
     spec["dir"] = str(a.out / a.group / f"seed{a.seed}" / a.reading)
     spec["reference_dir"] = str(a.eval_dir / "runs" / a.group / f"seed{a.seed}" / "hires")
     Path(spec["dir"]).mkdir(parents=True, exist_ok=True)
@@ -50,7 +40,8 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     r = job.compare(spec, cfg, False)
     q, last = r["quality"], r["compare_rows"][-1]
-    print(f"{a.group} seed {a.seed} {a.reading}: PSNR@fovea {q['psnr_fovea']:.2f}, @salient {q['psnr_salient']:.2f}, "
+    sc = r["compare_saliency"]
+    print(f"{a.group} seed {a.seed} {a.reading} (term_balance {sc['term_balance']}, alpha {sc['alpha']:.3f}): PSNR@fovea {q['psnr_fovea']:.2f}, @salient {q['psnr_salient']:.2f}, "
           f"@overall {q['psnr_overall']:.2f} dB, SSIM-static {q['ssim_static']:.3f}; {last['particles']} particles "
           f"(per level {last.get('particles_per_level')}); {time.perf_counter() - t0:.0f} s")
     return 0

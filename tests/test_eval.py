@@ -220,6 +220,24 @@ def test_eval_resumes_and_refuses_another_configuration(quick):
         run_eval(eval_config("quick", frames=50), out, progress=False)
 
 
+def test_a_saliency_override_in_the_job_spec_reaches_table1s_comparison(quick, tmp_path):
+    """A ``saliency`` key in a job spec (job.make_spec) is the SaliencyConfig of the comparison's
+    Simulation; the harness's specs have none (scripts/eval_reading_check.py uses the key)."""
+    from vipfluid.eval import job
+    cfg, out, _ = quick
+    d = job_dir(out, cfg.scenes[0], cfg.n_stars[0], 0, "vip")
+    spec = json.loads((d / "spec.json").read_text())
+    assert "saliency" not in spec
+    published = json.loads((d / "result.json").read_text())
+    assert published["compare_saliency"]["term_balance"] == "per_term"
+    assert "saliency" in job.make_spec(cfg, "single-dam", 500, 0, "vip", tmp_path, d, saliency={"alpha": 0.0})
+    spec.update(dir=str(tmp_path), saliency={"term_balance": "raw", "alpha": 0.0})
+    r = job.compare(spec, cfg, False)
+    assert (r["compare_saliency"]["term_balance"], r["compare_saliency"]["alpha"]) == ("raw", 0.0)
+    assert r["compare_rows"][-1]["particles_per_level"] != published["compare_rows"][-1]["particles_per_level"]
+    assert (tmp_path / "compare.png").exists()
+
+
 def test_paper_ordering_counts_a_pair_only_when_the_intervals_do_not_overlap():
     from vipfluid.eval.paper import comparison_markdown, order_compare, verdict
     paper = {"lores": 1.0, "fovfluid": 2.0, "vip": 3.0}

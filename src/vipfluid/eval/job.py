@@ -70,14 +70,18 @@ def quality(ref: np.ndarray, img: np.ndarray, saliency: np.ndarray, gaze_px, fov
 
 
 def make_spec(cfg: EvalConfig, scene: str, n_star: int, seed: int, method: str, out_dir, reference_dir,
-              adaptivity: dict | None = None) -> dict:
+              adaptivity: dict | None = None, saliency: dict | None = None) -> dict:
     """The job description :func:`run` reads: the evaluation's settings, the run, its output
-    directory and its HiRes reference's directory; ``adaptivity`` (optional) AdaptivityConfig
-    overrides of the adaptive run (benchmarks/quality.py; the harness sets none)."""
+    directory and its HiRes reference's directory; ``adaptivity`` and ``saliency`` (optional)
+    AdaptivityConfig and SaliencyConfig overrides of the adaptive runs, in the run from the initial
+    state and in Table 1's comparison (benchmarks/quality.py, scripts/eval_reading_check.py; the
+    harness sets none, so its specs are unchanged)."""
     spec = {"config": cfg.model_dump(mode="json"), "scene": scene, "n_star": int(n_star), "seed": int(seed),
             "method": method, "dir": str(out_dir), "reference_dir": str(reference_dir)}
     if adaptivity:
         spec["adaptivity"] = dict(adaptivity)
+    if saliency:
+        spec["saliency"] = dict(saliency)
     return spec
 
 
@@ -104,7 +108,8 @@ def run(spec: dict) -> dict:
         capacity = int(len(ck["x"]) * 1.25) + 1024
     sim = Simulation(scene, n_star=n_star, method=method, seed=seed, arch=cfg.arch, gaze=cfg.gaze,
                      view_size=(W, H), temporal=cfg.temporal, capacity=capacity,
-                     adaptivity=spec.get("adaptivity") if not is_ref else None)
+                     adaptivity=spec.get("adaptivity") if not is_ref else None,
+                     saliency=spec.get("saliency") if not is_ref else None)
     sim.keep_saliency = sim.method.policy == "vip"
     N = sim.cfg.n_levels
     shaded = renderer_for(sim.scene, "shaded", False, W, H, N)
@@ -187,7 +192,7 @@ def compare(spec: dict, cfg: EvalConfig, is_ref: bool) -> dict:
     ref_meta = json.loads((ref_dir / "reference.json").read_text())
     gaze_px = (ref_meta["gaze_uv"][0] * W, ref_meta["gaze_uv"][1] * H)
     sal, _ = salient_rank(ref_dir)
-    conversion, compare_rows = None, []
+    conversion, compare_rows, saliency_cfg = None, [], None
     t0 = time.perf_counter()
     if is_ref:
         img = ref_img                     # HiRes against itself: the metric's sanity check (capped)
@@ -195,7 +200,8 @@ def compare(spec: dict, cfg: EvalConfig, is_ref: bool) -> dict:
         ck = np.load(ref_dir / "checkpoint.npz")
         sim = Simulation(scene, n_star=n_star, method=method, seed=seed, arch=cfg.arch, gaze=cfg.gaze,
                          view_size=(W, H), temporal=cfg.temporal, capacity=int(len(ck["x"]) * 1.25) + 1024,
-                         adaptivity=spec.get("adaptivity"))
+                         adaptivity=spec.get("adaptivity"), saliency=spec.get("saliency"))
+        saliency_cfg = sim.saliency.cfg.model_dump(mode="json") if sim.saliency else None
         conversion = sim.load_state({k: ck[k] for k in ("x", "v", "level")}, float(ck["time"]), int(ck["frame"]))
         for _ in range(cfg.compare_after):
             compare_rows.append(sim.step().row())     # the frames after the conversion, for diagnosis
@@ -206,7 +212,8 @@ def compare(spec: dict, cfg: EvalConfig, is_ref: bool) -> dict:
     write_png(out / "compare.png", img)
     q = quality(ref_img, img, sal, gaze_px, fovea_px)
     return {"quality": q, "conversion": conversion, "compare_rows": compare_rows,
-            "compare_version": COMPARE_VERSION, "compare_s": time.perf_counter() - t0}
+            "compare_version": COMPARE_VERSION, "compare_saliency": saliency_cfg,
+            "compare_s": time.perf_counter() - t0}
 
 
 def current(result_path: Path, method: str) -> bool:
