@@ -38,8 +38,8 @@ def main(argv=None) -> int:
         sim.step()
     # one fresh evaluation on the particles as they are now (the model's per-particle fields are
     # in the order of its last evaluation; the solver's sort since may have moved the particles)
+    sim.evaluate_targets()
     gs = sim.gaze.sample(sim.time, sim.camera)
-    sim._targets(gs, hysteresis=False)
     st = sim.state()
     n = len(st["x"])
     d = sim.saliency.numpy(n)

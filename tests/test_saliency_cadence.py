@@ -52,3 +52,24 @@ def test_held_saliency_follows_the_particles_through_the_sort():
 def test_the_paper_evaluates_every_frame_and_the_default_every_other():
     assert AdaptivityConfig.paper().saliency_every == 1
     assert AdaptivityConfig().saliency_every == 2
+
+
+def test_evaluate_targets_is_eq9_of_a_fresh_saliency_in_the_current_order():
+    from vipfluid.config import ConfigError
+    from vipfluid.saliency.terms import gamma_d, target_level
+    sim = Simulation("single-dam", n_star=250, method="vip", view_size=(160, 90), gaze="center")
+    for _ in range(3):
+        sim.step()
+    sim.solver.measure_density()                     # a sort: the model's fields now lag the slots
+    x = sim.state()["x"]
+    gs = sim.gaze.sample(sim.time, sim.camera)
+    plane = float(np.linalg.norm(np.subtract(sim.camera.look_at, sim.camera.eye)))
+    ref = gamma_d(x, gs.eye, gs.direction, plane)    # Eq. 4, a function of each particle's position
+    stale = np.isclose(sim.saliency.numpy(len(x))["gamma_d"], ref, rtol=1e-4).mean()
+    t = sim.evaluate_targets()
+    d = sim.saliency.numpy(len(x))
+    assert t.shape == (len(x),) and np.array_equal(t, target_level(d["s"], sim.cfg.n_levels))
+    np.testing.assert_allclose(d["gamma_d"], ref, rtol=1e-4)    # slot by slot: the current order
+    assert stale < 0.5, stale                                    # (it was not before the evaluation)
+    with pytest.raises(ConfigError, match="method"):
+        Simulation("single-dam", n_star=250, method="hires", view_size=(160, 90)).evaluate_targets()

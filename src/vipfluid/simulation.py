@@ -399,7 +399,7 @@ class Simulation:
         target = np.full(len(x), lo)
         if convert and self.method.adaptive:
             self.solver.relax(1)                                  # densities of this state (f_T, Eq. 6)
-            target = self._targets(self.gaze.sample(self.time, self.camera), hysteresis=False).to_numpy()[: len(x)]
+            target = self.evaluate_targets()
             order = self.particles.pid.to_numpy()[: len(x)]       # the relaxation sorted the particles:
             x, v, level = x[order], v[order], level[order]        # the targets are in that order (pid = input index)
         if convert and (target > level).any():
@@ -515,6 +515,18 @@ class Simulation:
         return float(np.sqrt(np.max(np.einsum("ij,ij->i", v, v))))
 
     # ------------------------------------------------------------------ access
+    def evaluate_targets(self) -> np.ndarray:
+        """A fresh Eq. 9 target level of every live particle, in the particles' current order
+        (``state()``'s): vip evaluates its saliency model now (the previous frame's G-buffer
+        rendered anew, Eq. 1-8, no coarsening hysteresis), fovfluid its fovea. The model's
+        per-particle fields (``saliency.numpy``) then belong to this order; between evaluations
+        they keep the order of the last one. Like a frame's evaluation it advances the model's
+        running normalisation. For diagnostics (scripts/saliency_terms.py) and conversions."""
+        if not self.method.adaptive:
+            raise ConfigError(f"method: expected an adaptive method (vip, fovfluid) for target levels, got {self.method.name}")
+        gs = self.gaze.sample(self.time, self.camera)
+        return self._targets(gs, hysteresis=False).to_numpy()[: self.particles.n]
+
     def state(self) -> dict[str, np.ndarray]:
         """Copies of the live particles: x (n,3) m, v (n,3) m/s, m (n) kg, r (n) m, h, level, pid,
         then every other per-particle field registered with ``snapshot=True``
