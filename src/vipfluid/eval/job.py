@@ -201,7 +201,7 @@ def compare(spec: dict, cfg: EvalConfig, is_ref: bool) -> dict:
         sim = Simulation(scene, n_star=n_star, method=method, seed=seed, arch=cfg.arch, gaze=cfg.gaze,
                          view_size=(W, H), temporal=cfg.temporal, capacity=int(len(ck["x"]) * 1.25) + 1024,
                          adaptivity=spec.get("adaptivity"), saliency=spec.get("saliency"))
-        saliency_cfg = sim.saliency.cfg.model_dump(mode="json") if sim.saliency else None
+        saliency_cfg = sim.saliency.cfg.model_dump(mode="json") if sim.method.policy == "vip" else None
         conversion = sim.load_state({k: ck[k] for k in ("x", "v", "level")}, float(ck["time"]), int(ck["frame"]))
         for _ in range(cfg.compare_after):
             compare_rows.append(sim.step().row())     # the frames after the conversion, for diagnosis
