@@ -81,6 +81,58 @@ def test_bad_input_one_line_no_traceback_nothing_written(tmp_path, args, needle)
     assert not out.exists()
 
 
+def test_no_arguments_lists_the_commands():
+    r = _cli()
+    assert r.returncode == 0 and r.stderr == ""
+    assert r.stdout == (
+        "usage: vipfluid COMMAND [OPTIONS]   (vipfluid COMMAND --help for its options)\n"
+        "  run     simulate a scene and write a run directory\n"
+        "  render  render the particle snapshots of a finished run\n"
+        "  scenes  list the shipped scenes\n"
+        "  eval    reproduce the paper's Tables 1 and 2 with figures (resumable)\n"
+        "  view    interactive viewer: the live simulation, the mouse is the gaze\n"
+        "  study   user studies: the PTPE pilot (\u00a74.2) and the method comparison (\u00a75.3)\n")
+
+
+@pytest.mark.parametrize("args, line", [
+    # each of these imported Taichi (its banner on stdout) or started it before being refused
+    (["--set", "cfl=7"], "scene 'single-dam' [solver]: field 'cfl': Input should be less than or equal to 1 (got 7)"),
+    (["--set", "adaptivity.nope=1"], "--set adaptivity: field 'nope': unknown field (got 1)"),
+    (["--gaze", "fixed:1,2"], "--gaze: expected fixed:x,y,z with three finite numbers (m), got 'fixed:1,2'"),
+])
+def test_a_refused_command_prints_its_line_alone(tmp_path, args, line):
+    r = _cli("run", "--frames", "1", "--n-star", "100", *args, cwd=tmp_path)
+    assert r.returncode == 2
+    assert r.stdout == "" and r.stderr == f"vipfluid: error: {line}\n"
+    assert list(tmp_path.iterdir()) == []             # no runs/ folder named for a refused run
+
+
+def test_run_without_out_writes_a_fresh_folder_under_runs(tmp_path):
+    import re
+    r = _cli("run", "--method", "lores", "--n-star", "100", "--frames", "1", "--quiet", cwd=tmp_path)
+    assert r.returncode == 0 and r.stderr == "", r.stderr
+    lines = r.stdout.splitlines()
+    m = re.fullmatch(r"writing (runs/single-dam-lores-100-\d{8}-\d{6})", lines[0])
+    assert m, r.stdout
+    assert lines[1].startswith(f"wrote {m.group(1)}: 1 frames, ") and "[Taichi]" not in r.stdout
+    assert [p.name for p in (tmp_path / "runs").iterdir()] == [m.group(1)[len("runs/"):]]
+    assert json.loads((tmp_path / m.group(1) / "manifest.json").read_text())["status"] == "complete"
+
+
+def test_fresh_run_dir_never_reuses_a_folder(tmp_path):
+    import time
+
+    from vipfluid.cli import fresh_run_dir
+    now = time.mktime((2026, 1, 2, 3, 4, 5, 0, 0, -1))
+    first = fresh_run_dir(tmp_path / "runs", "my dam", "vip", 2000, now=now)
+    (first / "manifest.json").write_text("{}")
+    second = fresh_run_dir(tmp_path / "runs", "my dam", "vip", 2000, now=now)
+    third = fresh_run_dir(tmp_path / "runs", "my dam", "vip", 2000, now=now)
+    assert [first.name, second.name, third.name] == [
+        "my_dam-vip-2000-20260102-030405", "my_dam-vip-2000-20260102-030405-2", "my_dam-vip-2000-20260102-030405-3"]
+    assert (first / "manifest.json").read_text() == "{}" and not any(second.iterdir())
+
+
 def test_bad_scene_file(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text('name = "x"\ndescription = "y"\n[domain]\nmin = [0,0,0]\nmax = [1,1]\n')

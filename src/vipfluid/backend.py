@@ -5,6 +5,8 @@ re-initialises Taichi (all fields allocated before are invalidated, as Taichi do
 """
 from __future__ import annotations
 
+import contextlib
+import io
 import os
 
 ARCHES = ("cpu", "cuda", "vulkan", "auto")
@@ -24,6 +26,7 @@ def init(arch: str = "cpu", *, threads: int | None = None, debug: bool = False, 
     about a third faster and compute the same values (the test suite sets it; measured in
     docs/decisions/test-suite-time.md).
     ``auto`` tries CUDA, then Vulkan, then falls back to CPU.
+    ``quiet`` (the default) sets Taichi's log level to ERROR and drops its "Starting on arch" line.
     """
     global _current
     if arch not in ARCHES:
@@ -46,7 +49,11 @@ def init(arch: str = "cpu", *, threads: int | None = None, debug: bool = False, 
     tried = {"cpu": [ti.cpu], "cuda": [ti.cuda], "vulkan": [ti.vulkan],
              "auto": [ti.cuda, ti.vulkan, ti.cpu]}[arch]
     for a in tried:
-        ti.init(arch=a, **kwargs)
+        if quiet:       # ti.init prints "[Taichi] Starting on arch=..." on stdout whatever the log level
+            with contextlib.redirect_stdout(io.StringIO()):
+                ti.init(arch=a, **kwargs)
+        else:
+            ti.init(arch=a, **kwargs)
         got = _arch_name(ti.lang.impl.current_cfg().arch)
         if got == _arch_name(a) or a == ti.cpu:
             _current = got if got in ("cuda", "vulkan") else "cpu"

@@ -2,15 +2,21 @@
 beside their code (``eval/cli.py``, ``viewer/cli.py``, ``study/cli.py``) and are dispatched from here.
 
 Bad input gets one line naming the field and what was expected, exit status 2, no traceback,
-and nothing is written before every argument has been checked.
+and nothing is written before every argument has been checked. ``vipfluid`` alone lists the
+commands, one line each. The CLI turns Taichi's import banner off (``ENABLE_TAICHI_HEADER_PRINT``,
+unless set), so that a refused command prints its one line alone; the manifest records the
+versions.
 """
 from __future__ import annotations
 
 import argparse
 import logging
 import math
+import os
+import re
 import sys
 import time
+from pathlib import Path
 
 from .backend import ARCHES, BackendError
 from .config import ConfigError
@@ -58,7 +64,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--n-star", type=_positive_int("--n-star", 8, 50_000_000), default=None,
                    help="baseline count n*: coarsest-level particles of the reference volume")
     r.add_argument("--frames", type=_positive_int("--frames", 1), default=None)
-    r.add_argument("--out", required=True, help="output directory (must be empty unless --force)")
+    r.add_argument("--out", default=None,
+                   help="output directory (must be empty unless --force); default: a new folder "
+                        "runs/SCENE-METHOD-NSTAR-YYYYMMDD-HHMMSS, printed")
     r.add_argument("--method", default="hires", help="lores | hires | fovfluid | vip | vip-tsp")
     r.add_argument("--gaze", default=None,
                    help="gaze source: center (default) | fixed:x,y,z | path:FILE (TOML/JSON) | trace:FILE (CSV); "
@@ -132,8 +140,30 @@ def _render_args(p, with_flag: bool = True, views=None) -> None:
     p.add_argument("--fps", type=_positive_int("--fps", 1, 1000), default=60, help="video frame rate")
 
 
+def commands(parser: argparse.ArgumentParser) -> list[tuple[str, str]]:
+    """(name, one-line help) of each subcommand, in the parser's order."""
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return [(a.dest, a.help or "") for a in sub._choices_actions]
+
+
+def _print_commands(parser) -> int:
+    """`vipfluid` alone: the commands, one line each (exit 0, not argparse's missing-argument error)."""
+    print("usage: vipfluid COMMAND [OPTIONS]   (vipfluid COMMAND --help for its options)")
+    cmds = commands(parser)
+    width = max(len(name) for name, _ in cmds)
+    for name, text in cmds:
+        print(f"  {name:{width}s}  {text}")
+    return 0
+
+
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
+    # before anything imports Taichi: its import banner would come before a refused command's one line
+    os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "false")
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser()
+    if not argv:
+        return _print_commands(parser)
+    args = parser.parse_args(argv)
     if args.cmd in ("run", "render"):
         from .view_presets import resolve_view
         try:
@@ -204,17 +234,27 @@ def _run(args) -> int:
     TemporalConfig.from_dict({**scene.temporal, **temporal})
     n_star = args.n_star or scene.defaults.n_star
     frames = args.frames or scene.defaults.frames
+    gaze_info = _check_gaze(args.gaze, scene, method)
+    claimed = None
+    if args.out is None:        # every argument checked: name a fresh folder and claim it
+        claimed = args.out = fresh_run_dir(Path("runs"), scene.name, method.name, n_star)
     RunWriter.check_writable(args.out)
     writer = RunWriter(args.out, force=args.force, export_vtk=args.export == "vtk")
 
-    from . import backend
-    backend.init(args.arch, threads=args.threads)
-    from .simulation import Simulation
+    try:
+        from . import backend
+        backend.init(args.arch, threads=args.threads)
+        from .simulation import Simulation
 
-    gaze_info = _check_gaze(args.gaze, scene, method)
-    sim = Simulation(scene, n_star=n_star, method=args.method, seed=args.seed, arch=args.arch, solver=overrides,
-                     gaze=gaze_info["spec"], view_size=(args.width, args.height), temporal=temporal,
-                     adaptivity=adapt_set or None)
+        sim = Simulation(scene, n_star=n_star, method=args.method, seed=args.seed, arch=args.arch, solver=overrides,
+                         gaze=gaze_info["spec"], view_size=(args.width, args.height), temporal=temporal,
+                         adaptivity=adapt_set or None)
+    except BaseException:
+        if claimed is not None and not any(claimed.iterdir()):
+            claimed.rmdir()     # refused before anything was written: leave no empty folder behind
+        raise
+    if claimed is not None:
+        print(f"writing {claimed}")
     sim.keep_saliency = args.render and "saliency" in args.view
     render = None
     if args.render:
@@ -270,6 +310,23 @@ def _run(args) -> int:
     if status == "complete":
         _print_summary(summary, args.out)
     return rc
+
+
+def fresh_run_dir(root: Path, scene: str, method: str, n_star: int, now: float | None = None) -> Path:
+    """Create and return a new, empty ``root/SCENE-METHOD-NSTAR-YYYYMMDD-HHMMSS`` (``-2``, ``-3``, ...
+    appended when that exists): the folder of a `vipfluid run` without ``--out``. Created here
+    (``mkdir`` without ``exist_ok``), so two runs started in the same second never share one."""
+    stamp = time.strftime("%Y%m%d-%H%M%S", time.localtime(now))
+    base = re.sub(r"[^A-Za-z0-9._-]+", "_", f"{scene}-{method}-{n_star}-{stamp}")
+    root.mkdir(parents=True, exist_ok=True)
+    for k in range(1, 10_000):
+        path = root / (base if k == 1 else f"{base}-{k}")
+        try:
+            path.mkdir()
+        except FileExistsError:
+            continue
+        return path
+    raise ConfigError(f"out: no free folder name {base}-N under {str(root)!r}; pass --out")
 
 
 def _finish(writer, render, sim, stats, wall_s: float, status: str, error: dict | None) -> dict:
@@ -387,7 +444,6 @@ class _FrameRenderer:
 def _render_run(args) -> int:
     """`vipfluid render DIR`: render a saved run's particle snapshots after the fact."""
     import json
-    from pathlib import Path
 
     import numpy as np
 
