@@ -1,10 +1,10 @@
 #!/usr/bin/env python3
 """Peer benchmark: SPlisHSPlasH (PyPI ``pysplishsplash``) on our dam-break scene.
 
-Runs the dam break of ``/work/shared/peers/splishsplash_dambreak_32k_pbf.json``
-(a cube of water in the corner of a 3 x 2 x 1 m tank, Akinci boundary
-particles) with SPlisHSPlasH's PBF (method id 2) or DFSPH (method id 4), CFL
-time stepping, headless, and reports per-step cost, solver iterations and the
+Runs the dam break of the peer's shared scene ``splishsplash_dambreak_32k_pbf.json``
+(kept outside this repository; :func:`build_scene` rebuilds it: a cube of water
+in the corner of a 3 x 2 x 1 m tank, Akinci boundary particles) with
+SPlisHSPlasH's PBF (method id 2) or DFSPH (method id 4), CFL time stepping, headless, and reports per-step cost, solver iterations and the
 density error reached, so that it can be compared with vipfluid at equal
 particle count.
 
@@ -39,10 +39,10 @@ next to its own, and adds a note when another process shared the CPUs;
 Usage::
 
     python benchmarks/peer_splishsplash.py --method pbf dfsph --n-side 32 \
-        --sim-seconds 0.3 --threads 2 --json /tmp/peer.json
+        --sim-seconds 0.3 --threads 2 --json benchmarks/results/peer.json
 
     # pysplishsplash installed in another interpreter:
-    python benchmarks/peer_splishsplash.py --python /tmp/peervenv/bin/python ...
+    python benchmarks/peer_splishsplash.py --python /path/to/peervenv/bin/python ...
 
 Install the peer with ``pip install pysplishsplash`` (the ``peer`` extra).
 """

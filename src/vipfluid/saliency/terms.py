@@ -182,16 +182,6 @@ def temporal_raw(x, v, m, rho, h, support=2.0, eps_rho=1.0, eps_v=0.1, length=1.
     return out
 
 
-def thickness_gamma(d, unit: float, floor: float = 5.0) -> np.ndarray:
-    """Eq. 7: γ = max(exp(d / 2), 5), with d measured in ``unit`` metres (default r*)."""
-    return np.maximum(np.exp(0.5 * np.asarray(d, np.float64) / unit), floor)
-
-
-def temporal_feature(raw, d, unit: float, floor: float = 5.0) -> np.ndarray:
-    """Eq. 6: f_T = raw / γ(d_i)."""
-    return np.asarray(raw, np.float64) / thickness_gamma(d, unit, floor)
-
-
 # ----------------------------------------------------------------------------------------------
 # Eq. 1-2, normalisation, Eq. 9
 def combine(fa, fm, ft, alpha: float) -> np.ndarray:

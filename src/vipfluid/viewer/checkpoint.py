@@ -118,10 +118,6 @@ class Checkpoint:
         return v            # numbers, strings, None, immutable configs, functions, other objects
 
     @property
-    def n_fields(self) -> int:
-        return len(self._fields)
-
-    @property
     def nbytes(self) -> int:
         return sum(a.nbytes for _, a in self._fields)
 
