@@ -136,7 +136,7 @@ def constraint_change(sim, adapt_frame) -> dict:
     x1 = sim.particles.x.to_numpy()[:n1]
     raw1 = sim.solver.rho.to_numpy()[:n1] / rho0 - 1.0
     eff1 = raw1 - sim.solver.rho_off.to_numpy()[:n1]
-    old = dict(zip(pid0.tolist(), range(n)))
+    old = dict(zip(pid0.tolist(), range(n), strict=True))
     idx_old = np.array([old.get(p, -1) for p in pid1.tolist()])
     changed = (idx_old < 0) | (lev1 != lev0[np.maximum(idx_old, 0)])
     if not changed.any():
@@ -202,7 +202,7 @@ def run(scene: str, method: str, n_star: int, seed: int, frames: int, paired: in
     for f in range(1, frames + 1):
         pid_before = sim.particles.pid.to_numpy()[: sim.particles.n].copy()
         lev_before = sim.particles.level.to_numpy()[: sim.particles.n].copy()
-        m_before = dict(zip(pid_before.tolist(), lev_before.tolist()))
+        m_before = dict(zip(pid_before.tolist(), lev_before.tolist(), strict=True))
         pid0 = sim.particles.next_pid
         if f in pair_frames:
             snap = snapshot(sim)
@@ -234,7 +234,7 @@ def run(scene: str, method: str, n_star: int, seed: int, frames: int, paired: in
             m = sim.particles.m.to_numpy()[:n].astype(np.float64)
             ch = 0.0
             child_hi = pid0 + int(sim.adapt._ctr[C_CHILDREN])   # split children come before emitted pids
-            for p, lv, mm in zip(pid.tolist(), lev.tolist(), m.tolist()):
+            for p, lv, mm in zip(pid.tolist(), lev.tolist(), m.tolist(), strict=True):
                 before = m_before.get(p)
                 if before is not None and before == lv:
                     continue
@@ -262,7 +262,7 @@ def run(scene: str, method: str, n_star: int, seed: int, frames: int, paired: in
             pid = sim.particles.pid.to_numpy()[:n]
             lev = sim.particles.level.to_numpy()[:n]
             child_hi = pid0 + int(sim.adapt._ctr[C_CHILDREN])
-            for p, lv in zip(pid.tolist(), lev.tolist()):
+            for p, lv in zip(pid.tolist(), lev.tolist(), strict=True):
                 before = m_before.get(p)
                 if (before is None and pid0 <= p < child_hi) or (before is not None and before != lv):
                     last_change[p] = (f, -1 if (before is None or lv < before) else 1)
@@ -313,14 +313,15 @@ def table(results: list[dict]) -> str:
              "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for (scene, ns, method), rs in sorted(groups.items(), key=lambda kv: (kv[0][0], kv[0][1], ORDER.get(kv[0][2], 9))):
         hs = [ref.get((scene, ns, r["seed"])) for r in rs]
-        def ratio(key):
-            v = [r[key] / h[key] for r, h in zip(rs, hs) if h and h[key]]
+        def ratio(key, rs=rs, hs=hs):
+            v = [r[key] / h[key] for r, h in zip(rs, hs, strict=True) if h and h[key]]
             return f"{np.mean(v):.2f}" if v else "-"
         ke_ratio = ratio("ke")
         if method != "hires" and hs and all(hs):
             # the criterion is the ratio of the seed means (one 50-frame window is chaotic)
             ke_ratio = f"{np.mean([r['ke'] for r in rs]) / np.mean([h['ke'] for h in hs]):.2f}"
-        g = lambda k, fmt: (fmt.format(np.mean([r[k] for r in rs])) if all(r.get(k) is not None for r in rs) else "-")
+        g = lambda k, fmt, rs=rs: (fmt.format(np.mean([r[k] for r in rs])) if all(r.get(k) is not None for r in rs)
+                                   else "-")
         lines.append(f"| {scene} | {ns} | {method} | {len(rs)} | {g('ke', '{:.1f}')} | {ke_ratio} | {ratio('vmax')} | "
                      f"{ratio('substeps')} | {g('particles', '{:.0f}')} | {g('wall_ms', '{:.0f}')} | "
                      f"{g('events', '{:.1f}')} | "

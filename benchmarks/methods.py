@@ -62,7 +62,7 @@ def measure(scene: str, n_star: int, method: str, frames: int, temporal: str | N
         "ke_late": float(np.mean(ke)) if ke else None,
         "vmax_late": float(np.median([s.max_speed for s in late])) if late else None,
         "substeps_late": float(np.mean([s.substeps for s in late])) if late else None,
-        "samples": [[s.wall_ms, a, s.particles] for a, s in zip(solved, st)],
+        "samples": [[s.wall_ms, a, s.particles] for a, s in zip(solved, st, strict=True)],
     }
 
 

@@ -50,6 +50,7 @@ Install the peer with ``pip install pysplishsplash`` (the ``peer`` extra).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import shutil
@@ -447,10 +448,8 @@ def child_main(cfg_path: str) -> int:
     finite = bool(np.isfinite(pos).all())
     lo, hi = pos.min(axis=0), pos.max(axis=0)
     escaped = int((~((pos > -0.05) & (pos < np.array([3.05, 2.05, 1.05])))).any(axis=1).sum())
-    try:
+    with contextlib.suppress(Exception):
         base.cleanup()
-    except Exception:
-        pass
 
     steps = len(rec["t_step"])
     t = np.array(rec["t_step"][1:]) if steps > 1 else np.array(rec["t_step"])

@@ -123,7 +123,7 @@ def pool(n_star: int, seconds: float, cache: Path) -> dict:
     r0 = float(r.min())
     res = {"n_star": n_star, "particles": int(len(a)), "r": r0, "settled_s": seconds, "resolution": "960x540",
            "top_layer_y_r": float(np.median(a[a[:, 1] > a[:, 1].max() - 2.2 * r0, 1]) / r0)}
-    for name, ren in zip(("isotropic", "anisotropic"), renderers(sc, 960, 540)):
+    for name, ren in zip(("isotropic", "anisotropic"), renderers(sc, 960, 540), strict=True):
         img0 = ren.render(a, r).astype(np.int16)
         mask, nw, p = world_normals(ren)
         # as defined first: less than 3 r below the block's nominal rest height. The settled pool's
@@ -310,7 +310,7 @@ def figure(all_states: dict, frames: list[int], path: Path, panel=(384, 216)) ->
     from vipfluid.scenes import load_scene
     from skimage.transform import resize
     rows = []
-    for (scene, method), states in all_states.items():
+    for (scene, _method), states in all_states.items():
         old, new = renderers(load_scene(scene), 960, 540)
         row = []
         for f in frames:

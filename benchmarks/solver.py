@@ -55,7 +55,7 @@ def measure(scene: str, n_star: int, method: str, frames: int, arch: str, thread
 
 
 def _lattice(lo, hi, dx):
-    axes = [np.arange(a + dx / 2, b - dx / 4, dx) for a, b in zip(lo, hi)]
+    axes = [np.arange(a + dx / 2, b - dx / 4, dx) for a, b in zip(lo, hi, strict=True)]
     g = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
     return g
 

@@ -21,7 +21,7 @@ def _grid(images, titles, rows, cols, path, suptitle):
     import matplotlib.pyplot as plt
     h, w = images[0].shape[:2]
     fig, axes = plt.subplots(rows, cols, figsize=(cols * w / 100, rows * h / 100 + 0.5), dpi=100, squeeze=False)
-    for ax, img, t in zip(axes.flat, images, titles):
+    for ax, img, t in zip(axes.flat, images, titles, strict=False):
         ax.imshow(img)
         ax.set_title(t, fontsize=9)
         ax.axis("off")

@@ -195,7 +195,7 @@ def test_split_then_merge_restores_count_and_mass_after_guard(rng):
         s = ad.update(np.full(p.n, 3, np.int32), p.n)
         assert s["merges"] == 0 and s["rollbacks"]["recent_split"] == 8 * npar, f
     history = []
-    for f in range(4, 10):                       # one level a frame
+    for _frame in range(4, 10):                  # one level a frame
         s = ad.update(np.full(p.n, 3, np.int32), p.n)
         history.append(p.n)
     assert history[:3] == [4 * npar, 2 * npar, npar]
@@ -309,7 +309,7 @@ def test_frames_conserve_mass_and_momentum_and_keep_ids_unique():
     m0 = p.numpy()["m"].astype(np.float64).sum()
     q0 = _momentum(p.numpy())
     merges = splits = 0
-    for f in range(6):
+    for _frame in range(6):
         tgt = rng.integers(0, 4, p.n).astype(np.int32)
         s = ad.update(tgt, p.n)
         merges += s["merges"]; splits += s["splits"]

@@ -21,6 +21,11 @@ def _cli(*args, cwd=None):
                           timeout=600)
 
 
+def _csv_rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
 def test_run_writes_outputs(tmp_path):
     out = tmp_path / "run"
     rc = main(["run", "--scene", "single-dam", "--method", "hires", "--n-star", "300", "--frames", "12",
@@ -31,7 +36,7 @@ def test_run_writes_outputs(tmp_path):
     assert man["config"]["method"] == "hires" and man["config"]["n_star"] == 300
     assert man["machine"]["versions"]["taichi"] and man["machine"]["cpu_count"]
     assert man["config"]["solver"]["frame_dt"] == pytest.approx(1 / 60)
-    rows = list(csv.DictReader(open(out / "frames.csv")))
+    rows = _csv_rows(out / "frames.csv")
     assert len(rows) == 12
     for col in ("frame", "sim_time", "wall_ms", "particles", "mass", "density_error", "iterations"):
         assert col in rows[0]
@@ -178,7 +183,7 @@ def test_run_render_and_render_after_the_fact(tmp_path):
     rc = main(["run", "--method", "lores", "--n-star", "300", "--frames", "4", "--save-every", "2", "--render",
                "--width", "96", "--height", "64", "--out", str(out), "--quiet"])
     assert rc == 0
-    rows = list(csv.DictReader(open(out / "frames.csv")))
+    rows = _csv_rows(out / "frames.csv")
     assert all(float(r["render_ms"]) > 0 for r in rows)
     pngs = sorted((out / "frames").glob("frame_*.png"))
     assert [p.name for p in pngs] == [f"frame_{i:05d}.png" for i in range(1, 5)]
@@ -229,7 +234,7 @@ def test_a_run_that_raises_is_recorded_failed(tmp_path, monkeypatch, capsys):
     assert man["error"]["frame"] == 3 and "Traceback" in man["error"]["traceback"]
     assert man["summary"]["frames"] == 2
     # what it wrote before the error stays
-    rows = list(csv.DictReader(open(out / "frames.csv")))
+    rows = _csv_rows(out / "frames.csv")
     assert [r["frame"] for r in rows] == ["1", "2"]
     assert sorted(p.name for p in (out / "particles").iterdir()) == [f"frame_{i:05d}.npz" for i in range(3)]
     report = (out / "report.md").read_text()
@@ -245,7 +250,7 @@ def test_an_interrupted_run_is_recorded_interrupted(tmp_path, monkeypatch):
     man = json.loads((out / "manifest.json").read_text())
     assert man["status"] == "interrupted" and man["error"]["frame"] == 3
     assert man["summary"]["frames"] == 2
-    assert len(list(csv.DictReader(open(out / "frames.csv")))) == 2
+    assert len(_csv_rows(out / "frames.csv")) == 2
     assert "**interrupted**" in (out / "report.md").read_text()
 
 
@@ -268,7 +273,7 @@ def test_frames_csv_columns_come_from_framestats(tmp_path):
     with pytest.raises(ValueError, match="no_such_column"):
         w.frame({**st.row(), "no_such_column": 1})          # never dropped silently
     w.end({"frames": 0})
-    rows = list(csv.DictReader(open(tmp_path / "w" / "frames.csv")))
+    rows = _csv_rows(tmp_path / "w" / "frames.csv")
     assert list(rows[0]) == frame_columns() and len(rows) == 1
     # the README's list of columns is the same list
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()

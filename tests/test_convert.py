@@ -48,7 +48,7 @@ def test_an_isolated_particle_stays_finer_and_targets_are_per_particle():
     lone = np.array([[1.0, 1.0, 1.0]])                      # far beyond 8 radii of level 3
     x2, v2, lv2 = np.vstack([x, lone]), np.vstack([v, [[0.0, 0.0, 1.0]]]), np.append(lv, 0)
     X, V, L = coarsen(x2, v2, lv2, 3, radius)
-    i = np.flatnonzero(np.all(X == lone, axis=1))
+    i = np.flatnonzero(np.all(lone == X, axis=1))
     assert len(i) == 1 and L[i[0]] == 0 and np.all(V[i[0]] == [0.0, 0.0, 1.0])
     # per-particle targets: the left half stays fine, the right half merges towards level 2
     target = np.where(x[:, 0] < x[:, 0].mean(), 0, 2)

@@ -256,7 +256,7 @@ def test_paper_ordering_counts_a_pair_only_when_the_intervals_do_not_overlap():
     assert verdict(order_compare({"lores": (1.0, None, None), "fovfluid": (1.0, None, None)}, paper)) == \
         "tie: LoRes ~ FovFluid (paper <)"
     t1 = [{"scene": "faucet", "n_star": 16000, "method": m, "psnr_fovea": v, "psnr_fovea_ci_low": v - 1,
-           "psnr_fovea_ci_high": v + 1} for m, v in zip(("lores", "fovfluid", "vip", "vip-tsp"), (30.0, 29.5, 33.0, 33.5))]
+           "psnr_fovea_ci_high": v + 1} for m, v in zip(("lores", "fovfluid", "vip", "vip-tsp"), (30.0, 29.5, 33.0, 33.5), strict=True)]
     line = next(ln for ln in comparison_markdown(t1, []).splitlines() if ln.startswith("| PSNR@fov"))
     assert line.startswith("| PSNR@fov | 30.00±1.00 / 29.50±1.00 / 33.00±1.00 / 33.50±1.00 |")
     # FovFluid 29.5±1 < Ours-TSp 33.5±1 against the paper's 32.86 > 32.72; the overlapping pairs tie
@@ -273,12 +273,12 @@ def test_paper_ordering_lists_only_reversed_pairs():
     assert order_diff({"lores": 1.0, "fovfluid": 1.0, "vip": None}, paper) == []         # ties, missing values
     # the transcription: Table 2's speed-up is HiRes time / the method's, to the paper's rounding
     for key, t in TABLE2.items():
-        for ms, sp in zip(t["ms"][:4], t["speedup"][:4]):
+        for ms, sp in zip(t["ms"][:4], t["speedup"][:4], strict=True):
             assert abs(t["ms"][4] / ms - sp) < 0.015, key
     assert set(TABLE1) == {s for s, _ in TABLE2}
     t1 = [{"scene": "faucet", "n_star": 16000, "method": m, "psnr_fovea": v, "psnr_salient": v, "psnr_overall": v,
            "ssim_static": 0.5, "ssim_cumul": 0.5} for m, v in zip(("lores", "fovfluid", "vip", "vip-tsp", "hires"),
-                                                                 (30.0, 29.0, 31.0, 31.0, 100.0))]
+                                                                 (30.0, 29.0, 31.0, 31.0, 100.0), strict=True)]
     md = comparison_markdown(t1, [])
     assert "## Faucet, n* = 16k" in md
     assert "| PSNR@fov | 30.00 / 29.00 / 31.00 / 31.00 | 31.89 / 32.86 / 32.90 / 32.72 | differs: LoRes > FovFluid" in md

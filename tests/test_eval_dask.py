@@ -42,6 +42,6 @@ def test_dask_executor_gives_the_local_tables(tmp_path):
     for table, same in (("table1", lambda k: True), ("table2", lambda k: "_wall" not in k)):
         a, b = (json.loads((tmp_path / d / f"{table}.json").read_text())["rows"] for d in ("local", "dask"))
         assert [r["method"] for r in a] == [r["method"] for r in b] == ["lores", "hires"]
-        for ra, rb in zip(a, b):
+        for ra, rb in zip(a, b, strict=True):
             assert {k: v for k, v in ra.items() if same(k)} == {k: v for k, v in rb.items() if same(k)}, table
     print(f"local executor {t_local:.1f} s, whole test {time.perf_counter() - t0:.1f} s")

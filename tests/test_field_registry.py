@@ -72,7 +72,7 @@ def test_a_new_field_follows_its_particles_through_every_event():
     np.testing.assert_array_equal(k.to_numpy()[: p.n], 100 + pid)
 
     # a split (COPY, the default): each child holds its parent's values
-    parent_x = {int(q): xx for q, xx in zip(pid, p.x.to_numpy()[: p.n])}
+    parent_x = {int(q): xx for q, xx in zip(pid, p.x.to_numpy()[: p.n], strict=True)}
     s = ad.update(np.zeros(p.n, np.int32))
     assert s["splits"] == 4 and p.n == 8
     x = p.x.to_numpy()[: p.n]
@@ -120,7 +120,7 @@ def test_a_new_field_follows_its_particles_through_every_event():
     snap = p.numpy()
     assert list(snap)[:7] == ["x", "v", "m", "r", "h", "level", "pid"] and "tag" in snap and "w" not in snap
     live = _by_pid(p, tag)
-    assert {int(q): v for q, v in zip(snap["pid"], snap["tag"])} == {q: v[0] for q, v in live.items()}
+    assert {int(q): v for q, v in zip(snap["pid"], snap["tag"], strict=True)} == {q: v[0] for q, v in live.items()}
 
     # a checkpoint round trip: the registered fields and the live count come back
     root = SimpleNamespace(particles=p, solver=sv, adapt=ad)

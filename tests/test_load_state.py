@@ -24,7 +24,7 @@ def test_a_loaded_state_goes_on_like_the_run_it_came_from(jet):
     other.run(3)                                   # a run of its own first: its emitter phase, δ, boost
     other.load_state(state, t, f, convert=False)
     got = [other.step() for _ in range(3)]
-    for a, b in zip(ref, got):
+    for a, b in zip(ref, got, strict=True):
         assert b.max_speed <= 1.1 * a.max_speed + 0.1, (a.max_speed, b.max_speed)
         assert abs(b.particles - a.particles) <= 0.01 * a.particles
         assert b.substeps <= a.substeps + 2

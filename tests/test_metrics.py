@@ -53,7 +53,7 @@ def test_psnr_decreases_with_noise():
     rng = np.random.default_rng(2)
     ref = rng.random((40, 40, 3))
     values = [psnr(ref, np.clip(ref + rng.normal(0, s, ref.shape), 0, 1)).value for s in (0.01, 0.03, 0.1, 0.3)]
-    assert all(a > b for a, b in zip(values, values[1:]))
+    assert all(a > b for a, b in zip(values, values[1:], strict=False))
 
 
 def test_ssim_wang_settings(pair):

@@ -179,14 +179,14 @@ def test_the_deferred_blend_in_the_first_substep_matches_a_pass_of_its_own():
         a.solver.measure_density()                       # the eager pass: completes the blend now
         assert a.solver._pending_blend is None
         n = a.particles.n
-        eager = dict(zip(a.particles.pid.to_numpy()[:n].tolist(), a.solver.rho_off.to_numpy()[:n]))
+        eager = dict(zip(a.particles.pid.to_numpy()[:n].tolist(), a.solver.rho_off.to_numpy()[:n], strict=True))
         dt = 1e-3
         decay = float(np.exp(-dt / b.solver.blend_time))
         k = b.solver.deferred_blends
         b.solver.substep(dt)
         assert b.solver.deferred_blends == k + 1 and b.solver._pending_blend is None
         n = b.particles.n
-        deferred = dict(zip(b.particles.pid.to_numpy()[:n].tolist(), b.solver.rho_off.to_numpy()[:n]))
+        deferred = dict(zip(b.particles.pid.to_numpy()[:n].tolist(), b.solver.rho_off.to_numpy()[:n], strict=True))
         assert deferred.keys() == eager.keys()
         err = max(abs(deferred[p] - eager[p] * decay) for p in eager)
         assert err < 2e-3, err
@@ -208,9 +208,9 @@ def test_the_pre_pass_reuses_the_last_lists_only_while_they_hold():
     before = s.reused_lists
     s.measure_density(reuse=True)
     assert s.reused_lists == before + 1
-    light = dict(zip(p.pid.to_numpy()[:p.n].tolist(), s.rho.to_numpy()[:p.n] / rho0))
+    light = dict(zip(p.pid.to_numpy()[:p.n].tolist(), s.rho.to_numpy()[:p.n] / rho0, strict=True))
     s.measure_density()                                     # sort + build at x
-    full = dict(zip(p.pid.to_numpy()[:p.n].tolist(), s.rho.to_numpy()[:p.n] / rho0))
+    full = dict(zip(p.pid.to_numpy()[:p.n].tolist(), s.rho.to_numpy()[:p.n] / rho0, strict=True))
     assert light.keys() == full.keys()
     assert max(abs(light[k] - full[k]) for k in full) < 1e-4
     for change in (lambda: p.truncate(p.n - 1), lambda: p.grow(1), lambda: p.fields.permuted(p.n)):

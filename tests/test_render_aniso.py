@@ -29,7 +29,7 @@ def _ray_ellipsoids(cam, centre, M):
          - U[None, None] * ((jj + 0.5 - cam.height / 2) / f)[..., None] + F[None, None])
     depth = np.full((cam.height, cam.width), np.inf)
     e = np.asarray(cam.eye, float)
-    for c, m in zip(centre.astype(float), M.astype(float)):
+    for c, m in zip(centre.astype(float), M.astype(float), strict=True):
         md = D @ m.T
         mc = m @ (c - e)
         a = np.sum(md * md, -1)

@@ -73,7 +73,8 @@ def test_run_render_diffuse_columns_and_mesh(tmp_path):
     rc = _main(["run", "--scene", "single-dam", "--n-star", "40", "--frames", "3", "--save-every", "3",
                 "--out", str(out), "--render", "--resolution", "96x54", "--export", "mesh", "--quiet"])
     assert rc == 0
-    rows = list(csv.DictReader(open(out / "frames.csv")))
+    with open(out / "frames.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
     assert all(r["diffuse"] != "" and float(r["diffuse_ms"]) > 0 for r in rows)
     assert (out / "mesh" / "frame_00003.ply").stat().st_size > 100
     assert 'file="frame_00003.vtu"' in (out / "mesh" / "surface.pvd").read_text()

@@ -36,10 +36,9 @@ def test_video_writer_renames_on_close_and_drops_partial_on_error(tmp_path):
         assert rd.count_frames() == 5
 
     bad = tmp_path / "bad.mp4"
-    with pytest.raises(RuntimeError):
-        with VideoWriter(bad, fps=30) as vw:
-            vw.append(_frames(1)[0])
-            raise RuntimeError("simulation crashed")
+    with pytest.raises(RuntimeError), VideoWriter(bad, fps=30) as vw:
+        vw.append(_frames(1)[0])
+        raise RuntimeError("simulation crashed")
     assert not bad.exists()
     assert sorted(q.name for q in tmp_path.iterdir()) == ["video.mp4"]
 
@@ -47,8 +46,7 @@ def test_video_writer_renames_on_close_and_drops_partial_on_error(tmp_path):
 def test_video_writer_rejects_size_change(tmp_path):
     from vipfluid.render.io import VideoWriter
 
-    with pytest.raises(ValueError, match="shape"):
-        with VideoWriter(tmp_path / "v.mp4") as vw:
-            vw.append(np.zeros((90, 160, 3), np.uint8))
-            vw.append(np.zeros((90, 162, 3), np.uint8))
+    with pytest.raises(ValueError, match="shape"), VideoWriter(tmp_path / "v.mp4") as vw:
+        vw.append(np.zeros((90, 160, 3), np.uint8))
+        vw.append(np.zeros((90, 162, 3), np.uint8))
     assert not (tmp_path / "v.mp4").exists()

@@ -98,7 +98,7 @@ def test_relative_acuity_model():
 def test_gamma_d_is_distance_over_image_plane_intersection():
     x = np.array([_at(2.0, 20.0), _at(5.0, -35.0)])
     gd = T.gamma_d(x, CAM.eye, FWD, PLANE)
-    for p, g in zip(x, gd):
+    for p, g in zip(x, gd, strict=True):
         c = p - np.asarray(CAM.eye)
         hit = np.asarray(CAM.eye) + c * (PLANE / (c @ FWD))   # ints_Π(x - p_v): ray meets the plane
         assert g == pytest.approx(np.linalg.norm(c) / np.linalg.norm(hit - np.asarray(CAM.eye)))

@@ -40,12 +40,12 @@ def test_held_saliency_follows_the_particles_through_the_sort():
                      adaptivity={"saliency_every": 2})
     sim.step()                                       # frame 0: evaluated
     n = sim.particles.n
-    by_pid = dict(zip(sim.particles.pid.to_numpy()[:n], sim.saliency.s.to_numpy()[:n]))
+    by_pid = dict(zip(sim.particles.pid.to_numpy()[:n], sim.saliency.s.to_numpy()[:n], strict=True))
     sim.solver.measure_density()                     # a sort: particles change slots
     m = sim.particles.n
     pid = sim.particles.pid.to_numpy()[:m]
     s = sim.saliency.s.to_numpy()[:m]
-    same = [by_pid[q] == v for q, v in zip(pid, s) if q in by_pid]
+    same = [by_pid[q] == v for q, v in zip(pid, s, strict=True) if q in by_pid]
     assert len(same) == m and all(same)
 
 

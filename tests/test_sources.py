@@ -136,7 +136,7 @@ def test_level_switch_never_emits_into_the_last_layer():
             pos.append((flow + spec.speed * dt - off, lv))
         flow += spec.speed * dt
         t += dt
-    gaps = [(b[0] - a[0]) / (MIN_LAYER_RATIO * 0.5 * (levels[a[1]] + levels[b[1]])) for a, b in zip(pos, pos[1:])]
+    gaps = [(b[0] - a[0]) / (MIN_LAYER_RATIO * 0.5 * (levels[a[1]] + levels[b[1]])) for a, b in zip(pos, pos[1:], strict=False)]
     assert min(gaps) >= 1 - 1e-9
     # the inflow stays within a few per cent of the nozzle's (switches every 7 substeps here)
     vol = sum(len(st._discs[lv][0]) * levels[lv] ** 3 for _, lv in pos)

@@ -177,7 +177,7 @@ def test_the_pre_pass_reuses_lists_only_after_a_frame_that_solved_every_particle
     assert vip[-1]["reused"] - vip[0]["reused"] >= len(vip) - 3      # no emitter: nearly every frame
     on = [r[3] for r in runs["on"][1]]
     refused = 0
-    for a, b in zip(on, on[1:]):
+    for a, b in zip(on, on[1:], strict=False):
         if b["reused"] > a["reused"]:
             assert a["active"].all()
         refused += b["reused"] == a["reused"]
@@ -189,9 +189,9 @@ def test_unsolved_particles_do_not_split_in_the_next_frame(runs):
     events (its pid survives a split as child 0's, so a split would show as a finer level)."""
     rows = runs["on"][1]
     checked = 0
-    for (_, _, _, a), (_, _, _, b) in zip(rows[2:], rows[3:]):
-        unsolved = dict(zip(a["pid"][a["active"] == 0].tolist(), a["level"][a["active"] == 0].tolist()))
-        after = dict(zip(b["pid"].tolist(), b["level"].tolist()))
+    for (_, _, _, a), (_, _, _, b) in zip(rows[2:], rows[3:], strict=False):
+        unsolved = dict(zip(a["pid"][a["active"] == 0].tolist(), a["level"][a["active"] == 0].tolist(), strict=True))
+        after = dict(zip(b["pid"].tolist(), b["level"].tolist(), strict=True))
         both = [q for q in unsolved if q in after]
         assert all(after[q] >= unsolved[q] for q in both), [(q, unsolved[q], after[q]) for q in both if after[q] < unsolved[q]][:5]
         checked += len(both)

@@ -316,7 +316,7 @@ def test_window_under_xvfb(tmp_path):
         cmd = ["xvfb-run", "-a", "-s", "-screen 0 640x480x24"] + cmd
         r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
     else:                                           # Xvfb alone: start a server on a free display
-        disp = ":%d" % (90 + os.getpid() % 100)
+        disp = f":{90 + os.getpid() % 100}"
         xvfb = subprocess.Popen(["Xvfb", disp, "-screen", "0", "640x480x24", "-nolisten", "tcp"],
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         try:

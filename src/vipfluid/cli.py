@@ -99,7 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
     _render_args(v, with_flag=False, views=VIEWS[:-1])
 
     sub.add_parser("scenes", help="list the shipped scenes")
-    for name, module in _COMMANDS.items():
+    for module in _COMMANDS.values():
         _command_module(module).add_parser(sub)
     return p
 

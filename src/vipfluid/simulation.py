@@ -560,7 +560,7 @@ class Simulation:
         }
 
     @classmethod
-    def from_config(cls, config: dict, arch: str | None = None) -> "Simulation":
+    def from_config(cls, config: dict, arch: str | None = None) -> Simulation:
         """The Simulation a manifest's ``config`` (:meth:`describe`) describes: the same scene,
         method, seed and every setting, so its frames are the same bits on the same machine and
         backend (tests/test_manifest_rebuild.py). ``arch`` overrides the recorded backend."""

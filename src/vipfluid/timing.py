@@ -7,7 +7,7 @@ so pass ``sync=ti.sync`` where the phases launch Taichi kernels.
 from __future__ import annotations
 
 import time
-from typing import Callable
+from collections.abc import Callable
 
 
 def ms_since(t0: float) -> float:

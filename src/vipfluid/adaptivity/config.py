@@ -68,7 +68,7 @@ class AdaptivityConfig(BaseModel):
     (docs/decisions/saliency-cadence.md)."""
 
     @classmethod
-    def paper(cls, **kw) -> "AdaptivityConfig":
+    def paper(cls, **kw) -> AdaptivityConfig:
         """Alg. 1-2 as printed: immediate, up to 3 levels a split, no churn limits, no blending."""
         base = dict(max_split_levels=3, persist_refine=0, persist_coarsen=0, change_guard_frames=0,
                     cascade_guard_frames=0, level_gap=0, balance=False, fit_split=False,

@@ -309,7 +309,7 @@ class Adaptivity:
             self._warned_remap = True
 
     def _load_target(self, target_level, n: int) -> None:
-        if isinstance(target_level, np.ndarray) or isinstance(target_level, (list, tuple)):
+        if isinstance(target_level, (np.ndarray, list, tuple)):
             a = np.asarray(target_level, dtype=np.int32).reshape(-1)
             if a.shape[0] < n:
                 raise ValueError(f"target_level: expected at least {n} entries, got {a.shape[0]}")
@@ -628,7 +628,7 @@ class Adaptivity:
             st = NOT_CAND
             L = self.p.level[i]
             # Alg. 2 l. 2: the target is coarser than the current level
-            if self.tgt[i] > L and L < lmax:
+            if self.tgt[i] > L and L < lmax:  # noqa: SIM300 - L is the level, not a constant
                 ti.atomic_add(self._ctr[C_WANT_MERGE], 1)
                 if self.since_split[i] <= guard:
                     # Alg. 2 l. 7-8: split within the last `guard` frames -> rolled back
@@ -707,7 +707,7 @@ class Adaptivity:
         # mutual proposals become pairs; the lower index owns the pair and decides (Alg. 2 l. 6-10)
         for i in range(n):
             j = self.best[i]
-            if j > i and self.state[i] == OPEN:
+            if j > i and self.state[i] == OPEN:  # noqa: SIM102 - no short-circuit in Taichi: j > i guards best[j]
                 if self.best[j] == i:
                     mi = self.p.m[i]
                     mj = self.p.m[j]

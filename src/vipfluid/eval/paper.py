@@ -298,7 +298,7 @@ def comparison_markdown(t1: list[dict], t2: list[dict], resolution: str | None =
                       "| row | ours | paper | ordering |", "|---|---|---|---|"]
             for key, label in TABLE1_ROWS.items():
                 ours = {m: _triple(r, key) for m, r in rows1.items() if m in q_methods}
-                paper = dict(zip(q_methods, TABLE1[scene][key]))
+                paper = dict(zip(q_methods, TABLE1[scene][key], strict=True))
                 lines.append(_line(label, key, ours, paper, q_methods))
             lines.append("")
         rows2 = {r["method"]: r for r in t2 if r["scene"] == scene and r["n_star"] == n}
@@ -308,7 +308,7 @@ def comparison_markdown(t1: list[dict], t2: list[dict], resolution: str | None =
                       "| row | ours | paper | ordering |", "|---|---|---|---|"]
             for key, (pkey, label) in TABLE2_ROWS.items():
                 ours = {m: _triple(r, key) for m, r in rows2.items()}
-                paper = dict(zip(METHODS, ref[pkey]))
+                paper = dict(zip(METHODS, ref[pkey], strict=True))
                 lines.append(_line(label, key, ours, paper, METHODS))
             lines.append("")
         elif rows2:

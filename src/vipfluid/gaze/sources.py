@@ -107,7 +107,7 @@ class GazeSample:
         """The renderer's ``gaze`` argument: (u, v), or ((uL, vL), (uR, vR)) in stereo; None when
         the gaze points behind the camera."""
         uvs = []
-        for e, d in self.per_eye(camera, stereo, ipd):
+        for _eye, d in self.per_eye(camera, stereo, ipd):
             uv = direction_to_uv(camera, d)
             if uv is None:
                 return None
@@ -118,10 +118,8 @@ class GazeSample:
 def _sample_towards(t: float, camera, point) -> GazeSample:
     eye = np.asarray(camera.eye, np.float64)
     p = np.asarray(point, np.float64)
-    if np.linalg.norm(p - eye) < 1e-9:     # looking at one's own eye: fall back to the camera axis
-        d = camera.basis()[2]
-    else:
-        d = _unit(p - eye)
+    # looking at one's own eye: fall back to the camera axis
+    d = camera.basis()[2] if np.linalg.norm(p - eye) < 1e-9 else _unit(p - eye)
     return GazeSample(float(t), eye, d, direction_to_uv(camera, d), p)
 
 
@@ -256,7 +254,7 @@ class PathGaze(GazeSource):
         self.modes = [p.mode for p in self.path.targets]
 
     @classmethod
-    def from_file(cls, path, camera=None) -> "PathGaze":
+    def from_file(cls, path, camera=None) -> PathGaze:
         path = Path(path)
         src = f"gaze path {path.name}"
         try:
@@ -339,7 +337,7 @@ class TraceGaze(GazeSource):
                 "duration_s": float(self.t[-1] - self.t[0]) if len(self.t) else 0.0}
 
     @classmethod
-    def from_file(cls, path, camera=None) -> "TraceGaze":
+    def from_file(cls, path, camera=None) -> TraceGaze:
         path = Path(path)
         try:
             text = path.read_text()
@@ -348,7 +346,7 @@ class TraceGaze(GazeSource):
         return cls.parse(text, path.name, camera)
 
     @classmethod
-    def parse(cls, text: str, name: str = "trace", camera=None) -> "TraceGaze":
+    def parse(cls, text: str, name: str = "trace", camera=None) -> TraceGaze:
         """Parse CSV ``text``; every bad line is refused with its (1-based) line number."""
         src = f"gaze trace {name}"
         kind, ncol, ts, vals = None, 0, [], []

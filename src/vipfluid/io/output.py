@@ -22,7 +22,7 @@ import socket
 import subprocess
 import sys
 import tempfile
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
@@ -147,10 +147,10 @@ class RunWriter:
         for stale in ("frames.csv",):
             (self.out / stale).unlink(missing_ok=True)
         self.manifest = {**manifest, "status": "running",
-                         "started": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+                         "started": datetime.now(UTC).isoformat(timespec="seconds"),
                          "machine": machine_info()}
         write_json_atomic(self.out / "manifest.json", self.manifest)
-        f = open(self.out / "frames.csv", "w", newline="")
+        f = open(self.out / "frames.csv", "w", newline="")   # noqa: SIM115 - open for the whole run, closed in end()
         self._csv_file = f
         self.columns = frame_columns()
         self._csv = csv.DictWriter(f, fieldnames=self.columns)
@@ -206,7 +206,7 @@ class RunWriter:
             self._csv_file.close()
             self._csv = None
         self.manifest.update(status=status, summary=summary,
-                             finished=datetime.now(timezone.utc).isoformat(timespec="seconds"))
+                             finished=datetime.now(UTC).isoformat(timespec="seconds"))
         if error is not None:
             self.manifest["error"] = error
         write_json_atomic(self.out / "manifest.json", self.manifest)

@@ -51,7 +51,7 @@ def plot_series(per_method: dict[str, dict[str, np.ndarray]], out_png, keys=("pa
     fig = _figure(900, 80 + 220 * len(keys))
     fig.set_layout_engine("constrained")       # room for the title above and the legend below the panels
     axes = fig.subplots(len(keys), 1, sharex=True, squeeze=False)[:, 0]
-    for ax, key in zip(axes, keys):
+    for ax, key in zip(axes, keys, strict=True):
         for m in _methods(list(per_method)):
             if key in per_method[m]:
                 y = np.asarray(per_method[m][key], dtype=float)

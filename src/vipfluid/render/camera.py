@@ -47,7 +47,7 @@ class Camera(BaseModel):
     near: float = Field(0.01, gt=0.0, le=10.0)
 
     @model_validator(mode="after")
-    def _check_basis(self) -> "Camera":
+    def _check_basis(self) -> Camera:
         fwd = np.subtract(self.look_at, self.eye)
         if np.linalg.norm(fwd) < 1e-9:
             raise ValueError("look_at: must differ from eye")

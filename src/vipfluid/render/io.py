@@ -44,7 +44,7 @@ class VideoWriter:
         self._shape = None
         self.frames = 0
 
-    def __enter__(self) -> "VideoWriter":
+    def __enter__(self) -> VideoWriter:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:

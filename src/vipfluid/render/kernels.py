@@ -186,7 +186,7 @@ def _clip_hit(h: ti.math.vec3, clip: ti.math.vec3, wet: ti.f32) -> ti.math.vec3:
     if clip[2] > 0.0 and (t0 - clip[0]) * clip[2] < wet:
         t0 = clip[0]
     if h[0] > 0.5:
-        if t0 < t1:
+        if t0 < t1:  # noqa: SIM108 - Taichi refuses `a if c else b` over vectors (ti.select would be needed)
             out = ti.math.vec3(1.0, t0, t1)
         else:
             out = ti.math.vec3(0.0, 0.0, 0.0)
@@ -439,7 +439,7 @@ def _sample_occ(depth_in: ti.template(), env_in: ti.template(), occl: ti.i32, x:
     mirror) instead of clamping it to z + mu as background: the liquid goes on to the wall, its
     edge there is no silhouette to round off."""
     z = _sample_depth(depth_in, x, y, w, h)
-    if occl == 1 and z >= FAR_T and 0 <= x < w and 0 <= y < h:
+    if occl == 1 and z >= FAR_T and 0 <= x < w and 0 <= y < h:  # noqa: SIM102 - no short-circuit in Taichi: guards env_in[y, x]
         if env_in[y, x] < hi:
             z = lo - 1.0
     return z

@@ -47,9 +47,9 @@ class Environment(BaseModel):
 
 
 def _ordered_box(a: Vec3, b: Vec3, what: str) -> Box:
-    lo = tuple(min(p, q) for p, q in zip(a, b))
-    hi = tuple(max(p, q) for p, q in zip(a, b))
-    if any(h - l <= 0 for l, h in zip(lo, hi)):
+    lo = tuple(min(p, q) for p, q in zip(a, b, strict=True))
+    hi = tuple(max(p, q) for p, q in zip(a, b, strict=True))
+    if any(h - l <= 0 for l, h in zip(lo, hi, strict=True)):
         raise ValueError(f"{what}: zero extent along an axis ({a}, {b})")
     return (lo, hi)
 

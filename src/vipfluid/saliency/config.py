@@ -74,6 +74,6 @@ class SaliencyConfig(StrictModel):
     """S of the ``fixed`` normalisation."""
 
     @classmethod
-    def from_dict(cls, data: dict | None, source: str = "saliency") -> "SaliencyConfig":
+    def from_dict(cls, data: dict | None, source: str = "saliency") -> SaliencyConfig:
         """Validate ``data``; a bad value raises ConfigError with one line naming the field."""
         return validate(cls, dict(data or {}), source)

@@ -18,7 +18,7 @@ def _kernel_fovea_levels(n: ti.i32, cos_in: ti.f32, cos_out: ti.f32, coarse: ti.
         d = x[i] - eye
         c = d.dot(g) / ti.max(d.norm(), 1e-12)      # cos of the eccentricity angle
         t = coarse
-        if c >= cos_in:
+        if c >= cos_in:  # noqa: SIM114 - the fovea and the band are the policy's two cases
             t = 0
         elif c > cos_out and level_in[i] == 0:    # transition band: keep fine particles fine
             t = 0

@@ -10,7 +10,7 @@ import math
 import tomllib
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Literal, Union
+from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
@@ -25,20 +25,20 @@ class Box(StrictModel):
 
     @model_validator(mode="after")
     def _ordered(self):
-        for a, lo, hi in zip("xyz", self.min, self.max):
+        for a, lo, hi in zip("xyz", self.min, self.max, strict=True):
             if not hi > lo:
                 raise ValueError(f"max.{a} ({hi}) must be greater than min.{a} ({lo})")
         return self
 
     @property
     def volume(self) -> float:
-        return math.prod(h - l for l, h in zip(self.min, self.max))
+        return math.prod(h - l for l, h in zip(self.min, self.max, strict=True))
 
-    def contains_box(self, o: "Box", tol: float = 1e-9) -> bool:
-        return all(l - tol <= ol and oh <= h + tol for l, h, ol, oh in zip(self.min, self.max, o.min, o.max))
+    def contains_box(self, o: Box, tol: float = 1e-9) -> bool:
+        return all(l - tol <= ol and oh <= h + tol for l, h, ol, oh in zip(self.min, self.max, o.min, o.max, strict=True))
 
     def contains_point(self, p, tol: float = 1e-9) -> bool:
-        return all(l - tol <= x <= h + tol for l, h, x in zip(self.min, self.max, p))
+        return all(l - tol <= x <= h + tol for l, h, x in zip(self.min, self.max, p, strict=True))
 
 
 class BoxCollider(Box):
@@ -59,7 +59,7 @@ class PlaneCollider(StrictModel):
         return self
 
 
-Collider = Annotated[Union[BoxCollider, PlaneCollider], Field(discriminator="type")]
+Collider = Annotated[BoxCollider | PlaneCollider, Field(discriminator="type")]
 
 
 class Emitter(StrictModel):

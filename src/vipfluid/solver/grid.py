@@ -345,7 +345,7 @@ class NeighborGrid:
                 p = pos[i]
                 hi = h[i]
                 near = 0
-                if ti.static(G > R):
+                if ti.static(G > R):  # noqa: SIM102 - a compile-time branch; `wide` is a runtime one
                     if wide != 0:
                         cx = ti.min(ti.max(ti.cast(ti.floor((p[0] - ox) * inv), ti.i32), 0), nx - 1)
                         cy = ti.min(ti.max(ti.cast(ti.floor((p[1] - oy) * inv), ti.i32), 0), ny - 1)

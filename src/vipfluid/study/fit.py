@@ -168,7 +168,8 @@ def heatmap(cm: CellMeans, result: dict, path, title: str = "PTPE heatmap") -> N
     im = ax.imshow(np.ma.masked_invalid(Z), origin="lower", aspect="auto", cmap=cmap,
                    norm=Normalize(1, LIKERT_POINTS), extent=(d[0], d[-1], m[0], m[-1]), interpolation="nearest")
     fig.colorbar(im, ax=ax, label="mean PTPE rating (7-point Likert)")
-    inside = (D >= cm.deltas[0]) & (D <= cm.deltas[-1]) & (M >= cm.mus[0]) & (M <= cm.mus[-1])
+    # noqa below: D, M are the meshgrid arrays (the axes' names), not constants
+    inside = (D >= cm.deltas[0]) & (D <= cm.deltas[-1]) & (M >= cm.mus[0]) & (M <= cm.mus[-1])  # noqa: SIM300
     handles = []
     for lv, ls, lw in ((4.0, "-", 1.4), (5.0, "--", 1.4)):
         if np.nanmin(Z) < lv < np.nanmax(Z):

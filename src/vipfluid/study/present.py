@@ -18,9 +18,9 @@ import itertools
 import os
 import textwrap
 import time
-from datetime import datetime, timezone
+from collections.abc import Callable, Iterable, Iterator
+from datetime import UTC, datetime
 from pathlib import Path
-from typing import Callable, Iterable, Iterator
 
 import numpy as np
 
@@ -28,7 +28,7 @@ from ..config import ConfigError
 
 
 def utc_now() -> str:
-    return datetime.now(timezone.utc).isoformat(timespec="milliseconds")
+    return datetime.now(UTC).isoformat(timespec="milliseconds")
 
 
 def stable_seed(*parts) -> int:
@@ -201,7 +201,7 @@ class WindowPresenter(Presenter):
         if list(keys) == choices[:len(keys)]:             # a numeric scale: the keys are the labels
             lines = [prompt, "", "press " + "  ".join(keys)]
         else:
-            lines = [prompt, ""] + [f"{k}: {c}" for k, c in zip(keys, choices)]
+            lines = [prompt, ""] + [f"{k}: {c}" for k, c in zip(keys, choices, strict=False)]
         while True:
             self._text_screen(lines)
             for key in self._poll():
@@ -476,7 +476,7 @@ def read_csv(path, required: list[str]) -> list[tuple[int, dict]]:
                 continue
             if len(cells) != len(header):
                 raise ConfigError(f"{path} line {r.line_num}: expected {len(header)} fields, got {len(cells)}")
-            out.append((r.line_num, dict(zip(header, cells))))
+            out.append((r.line_num, dict(zip(header, cells, strict=True))))
     return out
 
 

@@ -49,7 +49,7 @@ class TemporalConfig(StrictModel):
     """epsilon of Eq. 14's energy ratio, relative to the mean kinetic energy of the occupied cells."""
 
     @classmethod
-    def from_dict(cls, data: dict | None, source: str = "temporal") -> "TemporalConfig":
+    def from_dict(cls, data: dict | None, source: str = "temporal") -> TemporalConfig:
         return validate(cls, dict(data or {}), source)
 
     def clock_ms(self, solved: int, total: int) -> float:

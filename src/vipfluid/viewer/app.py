@@ -17,6 +17,7 @@ calls :func:`vipfluid.backend.init`.
 """
 from __future__ import annotations  # no Taichi kernels in this module
 
+import contextlib
 import logging
 import math
 import os
@@ -416,9 +417,7 @@ class Viewer:
             self._wait -= 1
         if o.frames is not None and self.frames_shown >= o.frames:
             return False
-        if o.headless and o.frames is None and not self.script and self._wait == 0:
-            return False
-        return True
+        return not (o.headless and o.frames is None and not self.script and self._wait == 0)
 
     def _toggle_record(self) -> None:
         c = self.controller
@@ -453,10 +452,8 @@ class Viewer:
             self._stop_record()
         gui = getattr(self, "gui", None)
         if gui is not None:
-            try:
+            with contextlib.suppress(Exception):  # the window may be gone already
                 gui.close()
-            except Exception:  # pragma: no cover - window already gone
-                pass
             self.gui = None
 
 
