@@ -275,9 +275,9 @@ def test_frames_csv_columns_come_from_framestats(tmp_path):
     w.end({"frames": 0})
     rows = _csv_rows(tmp_path / "w" / "frames.csv")
     assert list(rows[0]) == frame_columns() and len(rows) == 1
-    # the README's list of columns is the same list
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    listed = re.search(r"\| `frames.csv` \|[^\n]*?`(frame, [^`]*)`", readme).group(1)
+    # the user docs' list of columns is the same list
+    usage = (Path(__file__).resolve().parents[1] / "docs" / "usage.md").read_text()
+    listed = re.search(r"\| `frames.csv` \|[^\n]*?`(frame, [^`]*)`", usage).group(1)
     assert listed.split(", ") == frame_columns()
 
 
