@@ -80,17 +80,28 @@ def test_shipped_inflow_scenes_run_and_keep_balance():
 def test_narrow_nozzle_discs_never_overlap_and_keep_the_volume_rate():
     """A nozzle narrower than about two particles held one centred point whose layers, emitted
     at the exact volume rate, lay 0.44 dx apart (jet-impact, n* = 250, level 1): the solver
-    pushed them apart at up to 31 m/s. The disc is now the half-shifted lattice then."""
-    from vipfluid.solver.sources import MIN_LAYER_RATIO, best_disc, layer_spacing
+    pushed them apart at up to 31 m/s. Then a half-shifted disc of two, 0.87 dx apart, was still
+    pushed apart at Δx/dt (faucet HiRes n* = 1000 at a quarter of the CFL: 69 m/s). The disc is
+    now the packing whose layers lie at least dx apart, nearest dx; MIN_LAYER_RATIO dx only where
+    no packing reaches dx (docs/decisions/solver-timestep.md)."""
+    from vipfluid.solver.sources import MIN_LAYER_RATIO, PACKINGS, best_disc, disc_points, layer_spacing
     R = 0.1
+    below = 0
     for dx in np.linspace(0.03, 0.19, 81):
         disc, sp = best_disc((0, -1, 0), R, dx)
         assert sp == pytest.approx(layer_spacing(len(disc), dx, R))       # volume rate exact
         assert np.allclose(disc.mean(axis=0), 0.0, atol=1e-12)          # centred on the nozzle
         assert np.all(np.hypot(disc[:, 0], disc[:, 2]) <= R + 1e-12)
         assert sp >= MIN_LAYER_RATIO * dx, dx
+        spacings = [layer_spacing(len(disc_points((0, -1, 0), R, dx, off)), dx, R) for off in PACKINGS]
+        if any(s >= dx for s in spacings):
+            assert sp >= dx * (1 - 1e-9), dx
+            assert sp == min((s for s in spacings if s >= dx * (1 - 1e-9)), key=lambda s: abs(s / dx - 1))
+        else:
+            below += 1
+    assert below <= 2                               # nearly every spacing has a packing >= dx
     disc, sp = best_disc((0, -1, 0), R, 0.117)       # the case that sprayed
-    assert len(disc) == 2 and sp / 0.117 > 0.85
+    assert len(disc) == 4 and sp / 0.117 >= 1.0
 
 
 def test_emitter_skips_a_level_whose_layers_would_overlap(monkeypatch):
@@ -118,10 +129,10 @@ def test_emitter_skips_a_level_whose_layers_would_overlap(monkeypatch):
 
 
 def test_level_switch_never_emits_into_the_last_layer():
-    """After a switch the first layer of the new level leaves at least MIN_LAYER_RATIO of the two
-    levels' mean spacing behind the last layer of the old one (in distance travelled)."""
+    """After a switch the first layer of the new level leaves at least the two levels' mean
+    spacing behind the last layer of the old one (in distance travelled): no overlap."""
     from vipfluid.scenes.schema import Emitter
-    from vipfluid.solver.sources import MIN_LAYER_RATIO, EmitterState
+    from vipfluid.solver.sources import EmitterState
     spec = Emitter(center=[0, 1, 0], direction=[0, -1, 0], speed=3.0, radius=0.1)
     levels = {1: 0.117, 2: 0.147}            # jet-impact at n* = 250
     rng = np.random.default_rng(3)
@@ -136,7 +147,7 @@ def test_level_switch_never_emits_into_the_last_layer():
             pos.append((flow + spec.speed * dt - off, lv))
         flow += spec.speed * dt
         t += dt
-    gaps = [(b[0] - a[0]) / (MIN_LAYER_RATIO * 0.5 * (levels[a[1]] + levels[b[1]])) for a, b in zip(pos, pos[1:], strict=False)]
+    gaps = [(b[0] - a[0]) / (0.5 * (levels[a[1]] + levels[b[1]])) for a, b in zip(pos, pos[1:], strict=False)]
     assert min(gaps) >= 1 - 1e-9
     # the inflow stays within a few per cent of the nozzle's (switches every 7 substeps here)
     vol = sum(len(st._discs[lv][0]) * levels[lv] ** 3 for _, lv in pos)

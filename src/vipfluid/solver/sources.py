@@ -59,18 +59,20 @@ def layer_spacing(k: int, dx: float, radius: float) -> float:
 def best_disc(direction, radius: float, dx: float) -> tuple[np.ndarray, float]:
     """The disc of spacing ``dx`` for a nozzle of ``radius``, and its layer spacing.
 
-    The centred lattice unless its layers would overlap (layer spacing < MIN_LAYER_RATIO dx:
-    a nozzle narrower than about 1.8 dx holds one centred point); then the half-shifted lattice
-    whose layer spacing is closest to dx among those that do not overlap. If none qualifies the
+    Among the centred and the half-shifted lattices (PACKINGS), the one whose layers lie at least
+    dx apart, nearest dx (no layer overlaps the one before: nothing for the solver to push apart,
+    whose push Δx/dt grows as the substep shrinks, docs/decisions/solver-timestep.md); if none
+    does, the one nearest dx among those at least MIN_LAYER_RATIO dx apart. If none qualifies the
     centred one is returned and the caller decides (``layer_spacing`` / dx < MIN_LAYER_RATIO)."""
     cands = []
     for off in PACKINGS:
         disc = disc_points(direction, radius, dx, off)
         cands.append((disc, layer_spacing(len(disc), dx, radius)))
-    if cands[0][1] >= MIN_LAYER_RATIO * dx:
-        return cands[0]
-    ok = [c for c in cands[1:] if c[1] >= MIN_LAYER_RATIO * dx]
-    return min(ok, key=lambda c: abs(c[1] / dx - 1.0)) if ok else cands[0]
+    for floor in (1.0 - 1e-9, MIN_LAYER_RATIO):
+        ok = [c for c in cands if c[1] >= floor * dx]
+        if ok:
+            return min(ok, key=lambda c: abs(c[1] / dx - 1.0))
+    return cands[0]
 
 
 class EmitterState:
@@ -82,7 +84,7 @@ class EmitterState:
 
     ``levels`` ({level: dx}) gives the emitter one disc per level (adaptive methods): it emits at
     ``level``, and :meth:`set_level` switches the disc; the first layer after a switch leaves
-    once the last one is at least MIN_LAYER_RATIO of their mean particle spacing away. A level whose disc's
+    once the last one is their mean particle spacing away. A level whose disc's
     layers would overlap (spacing < MIN_LAYER_RATIO dx: a nozzle narrower than about two of its
     particles) is not emitted at: the next finer one is (``skipped`` lists them). The discs lie one after
     the other in the solver's disc buffer from ``offset`` on (:meth:`all_discs`)."""
@@ -146,9 +148,9 @@ class EmitterState:
             # travel stays the distance the last layer has moved (the old rule rescaled it by the
             # ratio of the layer spacings and could emit the new level's first layer into the
             # old one's last: a 2 -> 1 switch at n* = 250 sent such a pair off at 12 m/s); the
-            # first layer of the new level leaves once the last one is far enough not to overlap
-            # it, which emits up to MIN_LAYER_RATIO dx less flow per switch than the nozzle's
-            gap = MIN_LAYER_RATIO * 0.5 * (self._discs[self.level][3] + self._discs[level][3])
+            # first layer of the new level leaves once the last one is their mean spacing away (no
+            # overlap, best_disc), which emits up to that much less flow per switch than the nozzle's
+            gap = 0.5 * (self._discs[self.level][3] + self._discs[level][3])
             self.level = level
             self.due = max(self.dx, gap)
 
