@@ -46,12 +46,26 @@ class SolverConfig(StrictModel):
     relaxation: Annotated[float, Field(ge=0, le=10)] = 0.5
     """Constraint-force mixing ε of λ, relative to the rest-lattice denominator."""
     scorr_k: Annotated[float, Field(ge=0, le=1)] = 0.05
+    """Strength of s_corr, the artificial pressure of PBF [18], relative to the λ of a unit
+    compression (docs/decisions/solver-parameters.md)."""
     scorr_n: Annotated[int, Field(ge=1, le=8)] = 4
     scorr_dq: Annotated[float, Field(gt=0, lt=1)] = 0.2
+    scorr_mode: Literal["iteration", "substep", "force"] = "force"
+    """How s_corr (the artificial pressure) acts: "force", a pair force in the velocity pass after
+    the projection, the acceleration whose displacement over dt_ref is the printed s_corr;
+    "substep", that displacement once per substep scaled by (dt/dt_ref)^2, inside the projection;
+    "iteration", the paper's displacement in every Jacobi iteration, whose velocity Δx/dt grows as
+    dt shrinks (docs/decisions/solver-timestep.md)."""
     xsph_c: Annotated[float, Field(ge=0, le=1)] = 0.01
+    """XSPH viscosity: the blend of a particle's velocity into its neighbours' per ``dt_ref`` of
+    simulated time (xsph_mode "rate"), or per substep ("substep")."""
+    xsph_mode: Literal["substep", "rate"] = "rate"
+    dt_ref: Annotated[float, Field(gt=0, le=1.0)] = 1.0 / 240.0
+    """Reference step (s) of the per-time forms of s_corr and XSPH: at dt = dt_ref (four substeps
+    of a 1/60 s frame) they act as the per-substep forms do."""
     vorticity_epsilon: Annotated[float, Field(ge=0, le=10)] = 0.01
     """Vorticity confinement strength (m/s): acceleration = ε (N × ω)."""
-    wall_friction: Annotated[float, Field(ge=0, le=1000)] = 60.0
+    wall_friction: Annotated[float, Field(ge=0, le=1000)] = 150.0
     """Bed-friction rate k (1/s) over floors; walls stay free-slip; 0 = free slip everywhere
     (docs/decisions/wall-friction.md)."""
     max_neighbors: Annotated[int, Field(ge=8, le=1024)] = 96

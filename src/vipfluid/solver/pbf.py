@@ -117,6 +117,7 @@ class PBFSolver:
         # extra XSPH coefficient of particles just made by an event (decays like δ): their
         # velocity blends into their neighbours' while they settle (Orthmann & Kolb 2012)
         self.xsph_boost = ti.field(ti.f32, c)
+        self.xsph_e = ti.field(ti.f32, c)            # this substep's XSPH blend of each particle
         self.omega = ti.Vector.field(3, ti.f32, c)
         self.wabs = ti.field(ti.f32, c)             # |ω| of the last substep (moves with the sort)
         self.v2 = ti.Vector.field(3, ti.f32, c)
@@ -239,6 +240,18 @@ class PBFSolver:
             self._tick("blend")
         n_solved = max(n - self.n_inactive, 1)
         rho0 = self.table.rest_density
+        # s_corr: a displacement in every iteration ("iteration", dt-dependent), or once per
+        # substep scaled by (dt/dt_ref)^2 ("substep": the displacement of an acceleration,
+        # docs/decisions/solver-timestep.md)
+        k_corr = cfg.scorr_k * self.lam_ref0
+        per_substep = cfg.scorr_mode == "substep"
+        if per_substep:
+            k_corr *= (dt / cfg.dt_ref) ** 2
+        # "force": s_corr is a pair force of the velocity pass (an artificial pressure after the
+        # projection), the acceleration whose displacement over dt_ref is the printed s_corr
+        k_force = cfg.scorr_k * self.lam_ref0 / cfg.dt_ref**2 if cfg.scorr_mode == "force" else 0.0
+        if k_force > 0.0:
+            k_corr = 0.0
         it = 0
         err_mean = err_max = 0.0
         while True:
@@ -248,7 +261,7 @@ class PBFSolver:
             converged = err_mean <= cfg.density_tolerance
             if it >= cfg.max_iterations or (converged and it >= cfg.min_iterations):
                 break
-            self._k_delta(n, rho0, cfg.scorr_k * self.lam_ref0, self.h0, cfg.scorr_dq,
+            self._k_delta(n, rho0, k_corr if (it == 0 or not per_substep) else 0.0, self.h0, cfg.scorr_dq,
                           self.b.n_planes, self.b.n_boxes)
             self._k_apply(n, self.b.n_planes, self.b.n_boxes)
             it += 1
@@ -257,14 +270,17 @@ class PBFSolver:
                 # no λ pass just to re-measure (the error reported is the one before it)
                 break
         self._tick("iterations")
-        self._k_velocity(n, 1.0 / dt)
+        # XSPH per substep, or per dt_ref of simulated time (exponential in dt: a blend <= 1)
+        xs = dt / cfg.dt_ref if cfg.xsph_mode == "rate" else 0.0
+        self._k_velocity(n, 1.0 / dt, cfg.xsph_c, xs)
         if self.n_inactive:
             # Alg. 3 l. 13-15: solved velocities to the grid, grid velocities to the others
             self.passive.splat(n, self.p.x, self.p.v, self.p.m, self.p.level, self.active, 1)
             self._k_passive(n, dt, self.b.n_planes, self.b.n_boxes)
         ghat = g / max(float(np.linalg.norm(g)), 1e-12)
-        self._k_vorticity_xsph(n, dt, cfg.vorticity_epsilon, cfg.xsph_c, rho0, cfg.wall_friction,
-                               ghat[0], ghat[1], ghat[2], self.b.n_planes, self.b.n_boxes)
+        self._k_vorticity_xsph(n, dt, cfg.vorticity_epsilon, rho0, cfg.wall_friction,
+                               ghat[0], ghat[1], ghat[2], self.b.n_planes, self.b.n_boxes,
+                               k_force, self.h0, cfg.scorr_dq)
         self._k_finish(n)
         self._tick("velocity")
         return SubstepStats(dt, it, err_mean, err_max, max_nbr, removed)
@@ -393,7 +409,11 @@ class PBFSolver:
             # the overlaps are local: judge them by the largest compression, not the mean
             if err_max <= 10 * self.cfg.density_tolerance:
                 break
-            self._k_delta(n, rho0, 0.0, self.h0, self.cfg.scorr_dq, self.b.n_planes, self.b.n_boxes)
+            # with s_corr a force of the velocity pass, its pair repulsion is relaxed here too (as
+            # the displacement it gives over dt_ref): left in, a merged pair's overlap would turn
+            # into velocity in the next substep (docs/decisions/solver-timestep.md)
+            kc = self.cfg.scorr_k * self.lam_ref0 if self.cfg.scorr_mode == "force" else 0.0
+            self._k_delta(n, rho0, kc, self.h0, self.cfg.scorr_dq, self.b.n_planes, self.b.n_boxes)
             self._k_apply(n, self.b.n_planes, self.b.n_boxes)
         self._k_commit_positions(n)
         return err
@@ -619,10 +639,11 @@ class PBFSolver:
                     mr = mj / mi
                     sym = 2.0 * mr / (1.0 + mr)
                 acc += (mr * li) * gw + self.lam[j] * gj + (sym * corr) * gs
+                react = -(li * gw + (2.0 - sym) * corr * gs) * inv_rho0
                 if self.active[j] == 0:
                     # an unsolved neighbour still takes the reaction of constraint i (Newton's
                     # third law: the pair's correction keeps Σ m Δx = 0, docs/decisions/temporal-substeps.md)
-                    ti.atomic_add(self.dx[j], -(li * gw + (2.0 - sym) * corr * gs) * inv_rho0)
+                    ti.atomic_add(self.dx[j], react)
             acc *= inv_rho0
             rb, gb = self.b.density(xi, hi, rho0, n_planes, n_boxes)
             acc += li * gb * (inv_rho0 / mi)
@@ -634,14 +655,21 @@ class PBFSolver:
             self.xp[i] = self.b.project(self.xp[i] + self.dx[i], self._wall_eps(i), n_planes, n_boxes)
 
     @ti.kernel
-    def _k_velocity(self, n: ti.i32, inv_dt: ti.f32):
+    def _k_velocity(self, n: ti.i32, inv_dt: ti.f32, c_xsph: ti.f32, xs: ti.f32):
         for i in range(n):
             if self.active[i] != 0:    # an unsolved particle keeps its predicted v (_k_passive)
                 self.p.v[i] = (self.xp[i] - self.p.x[i]) * inv_dt
+            # the particle's XSPH blend this substep: c + boost per substep (xs = 0), or
+            # 1 - exp(-(c + boost) dt/dt_ref) (xs = dt/dt_ref): the same blend per second at any dt
+            a = c_xsph + self.xsph_boost[i]
+            if xs > 0.0:
+                a = 1.0 - ti.exp(-a * xs)
+            self.xsph_e[i] = a
 
     @ti.kernel
-    def _k_vorticity_xsph(self, n: ti.i32, dt: ti.f32, eps_v: ti.f32, c_xsph: ti.f32, rho0: ti.f32,
-                          k_wall: ti.f32, gx: ti.f32, gy: ti.f32, gz: ti.f32, n_planes: ti.i32, n_boxes: ti.i32):
+    def _k_vorticity_xsph(self, n: ti.i32, dt: ti.f32, eps_v: ti.f32, rho0: ti.f32,
+                          k_wall: ti.f32, gx: ti.f32, gy: ti.f32, gz: ti.f32, n_planes: ti.i32, n_boxes: ti.i32,
+                          k_force: ti.f32, h0: ti.f32, dq: ti.f32):
         """One pass: ω_i = Σ_j (m_j/ρ_j) (v_j - v_i) × ∇_i W_ij, XSPH, and the confinement force.
 
         The location vector N = η/|η|, η = ∇|ω|, uses the neighbours' |ω| of the previous
@@ -653,19 +681,38 @@ class PBFSolver:
                 continue
             vi = self.p.v[i]; xi = self.xp[i]; hi = self.p.h[i]; ihi = 1.0 / hi
             wprev = self.wabs[i]
-            bi = self.xsph_boost[i]
+            ei = self.xsph_e[i]
             w = ti.Vector([0.0, 0.0, 0.0])
             eta = ti.Vector([0.0, 0.0, 0.0])
             visc = ti.Vector([0.0, 0.0, 0.0])
+            fc = ti.Vector([0.0, 0.0, 0.0])
+            mi = self.p.m[i]
+            inv_wdq = 1.0 / (1.0 - dq * dq)
             for k in range(self.grid.n_nbr[i]):
                 j = self.grid.nbr[i, k]
                 d = xi - self.xp[j]
                 r2 = d.dot(d)
                 mj = self.p.m[j]
-                wk, gw, _s = pair_terms_ti(d, r2, inv_pair_support(hi, ihi, self.p.h[j]))
+                ihs = inv_pair_support(hi, ihi, self.p.h[j])
+                wk, gw, sq = pair_terms_ti(d, r2, ihs)
+                if k_force > 0.0:
+                    # s_corr as a force: -k (W/W(Δq h))^n (h_ij/h0)^5 along the pair gradient,
+                    # 2 m_j/(m_i+m_j) of it on i (Σ m Δv = 0), per unit time
+                    wr = sq * inv_wdq
+                    w3 = wr * wr * wr
+                    wn = 1.0
+                    for _ in ti.static(range(self._scorr_n)):
+                        wn *= w3
+                    sc = 1.0 / (ihs * h0)
+                    fp = (k_force * wn * (sc * sc * sc * sc * sc) / (mi + mj)) * gw
+                    fc += (2.0 * mj) * fp
+                    if self.active[j] == 0:
+                        # an unsolved neighbour takes the reaction (its velocity change, in dx:
+                        # _k_passive cleared it, _k_finish adds it; Newton's third law)
+                        ti.atomic_add(self.dx[j], (2.0 * mi * dt / rho0) * fp)
                 vij = self.p.v[j] - vi
                 # XSPH, symmetric weights c_ij m_j/ρ0 so that Σ m_i Δv_i = 0
-                visc += (c_xsph + 0.5 * (bi + self.xsph_boost[j])) * (mj / rho0) * wk * vij
+                visc += (0.5 * (ei + self.xsph_e[j])) * (mj / rho0) * wk * vij
                 vol = mj / self.rho[j]
                 w += vol * vij.cross(gw)
                 eta += vol * (self.wabs[j] - wprev) * gw
@@ -674,7 +721,7 @@ class PBFSolver:
             en = eta.norm()
             if eps_v > 0.0 and en > 1e-9:
                 f = eps_v * (eta / en).cross(w)   # vorticity confinement, ε (N × ω)
-            vnew = vi + dt * f + visc
+            vnew = vi + dt * (f - fc / rho0) + visc
             if k_wall > 0.0:
                 vnew = self.b.friction(xi, vnew, hi, k_wall * dt, ti.Vector([gx, gy, gz]), n_planes, n_boxes)
             self.v2[i] = vnew
@@ -696,11 +743,14 @@ class PBFSolver:
                 v += corr / dt
                 self.p.v[i] = v
                 self.xp[i] = self.b.project(self.p.x[i] + dt * v, self._wall_eps(i), n_planes, n_boxes)
+                self.dx[i] = ti.Vector([0.0, 0.0, 0.0])   # collects the velocity pass's reactions
 
     @ti.kernel
     def _k_finish(self, n: ti.i32):
         for i in range(n):
             self.p.v[i] = self.v2[i]
+            if self.active[i] == 0:       # the reactions of the velocity pass (_k_vorticity_xsph)
+                self.p.v[i] += self.dx[i]
             self.wabs[i] = self.omega[i].norm()
             self.p.x[i] = self.xp[i]
 
