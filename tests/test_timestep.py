@@ -132,35 +132,36 @@ def test_xsph_blends_velocities_at_a_rate_per_second():
     assert np.linalg.norm(out[16] - out[4]) < 0.1 * smooth4, (np.linalg.norm(out[16] - out[4]), smooth4)
 
 
-@pytest.mark.parametrize("substeps", [1, 4, 16])
-def test_a_resting_column_stays_at_rest_at_any_substep_count(substeps):
+def test_a_resting_column_stays_at_rest_at_any_substep_count():
     """A settled column held at 1, 4 and 16 substeps a frame: kinetic energy below 1e-4 J per
     particle, no clumping at the free surface (nearest neighbour of the top layers >= 0.8 of the
-    spacing). (It settles first at the default step: the fill leaves half a spacing at the floor.)"""
+    spacing). (It settles first at the default step: the fill leaves half a spacing at the floor;
+    benchmarks/timestep.py holds it 300 frames.)"""
     from scipy.spatial import cKDTree
     sc = box_scene(((0, 0, 0), (0.2, 0.5, 0.2)), [((0, 0, 0), (0.2, 0.3, 0.2))])
     n_star = int(round(0.2 * 0.3 * 0.2 / 0.02**3 / 8))
     sim = Simulation(sc, n_star=n_star, method="hires")
     for _ in range(60):
         sim.step()
-    st = sim.state()
-    fresh_taichi()
+    st = {k: v.copy() for k, v in sim.state().items()}
     fdt = 1.0 / 60.0
-    held = Simulation(sc, n_star=n_star, method="hires", solver={"cfl": 1.0, "max_dt": fdt / substeps * (1 + 1e-6)})
-    held.load_state({k: st[k] for k in ("x", "v", "level")}, time=sim.time, frame=sim.frame, convert=False)
-    spacing, h = float(held.table.spacing(0)), float(held.table.support(0))
-    n = held.particles.n
-    ke = []
-    for _ in range(90):
-        s = held.step()
-        assert s.substeps == substeps
-        ke.append(_ke(held) / n)
-    x = held.state()["x"].astype(np.float64)
-    d, _ = cKDTree(x).query(x, k=2)
-    top = x[:, 1] > x[:, 1].max() - h
-    assert max(ke) < 1e-4, max(ke)
-    assert d[top, 1].min() >= 0.8 * spacing, d[top, 1].min() / spacing
-    assert held.outside_domain() == 0
+    for substeps in (1, 4, 16):
+        fresh_taichi()
+        held = Simulation(sc, n_star=n_star, method="hires", solver={"cfl": 1.0, "max_dt": fdt / substeps * (1 + 1e-6)})
+        held.load_state({k: st[k] for k in ("x", "v", "level")}, time=sim.time, frame=sim.frame, convert=False)
+        spacing, h = float(held.table.spacing(0)), float(held.table.support(0))
+        n = held.particles.n
+        ke = []
+        for _ in range(60):
+            s = held.step()
+            assert s.substeps == substeps
+            ke.append(_ke(held) / n)
+        x = held.state()["x"].astype(np.float64)
+        d, _ = cKDTree(x).query(x, k=2)
+        top = x[:, 1] > x[:, 1].max() - h
+        assert max(ke) < 1e-4, (substeps, max(ke))
+        assert d[top, 1].min() >= 0.8 * spacing, (substeps, d[top, 1].min() / spacing)
+        assert held.outside_domain() == 0
 
 
 def test_a_converted_checkpoint_gains_no_energy():
