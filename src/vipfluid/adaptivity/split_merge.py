@@ -33,7 +33,7 @@ import time
 import numpy as np
 import taichi as ti
 
-from ..solver.grid import NeighborGrid, cell_size_for
+from ..solver.grid import Cells, NeighborGrid, cell_size_for, for_all_in_reach, for_all_neighbors
 from ..solver.kernels import CUBIC, density_pair_ih, density_terms_ti
 from ..solver.particles import COMPUTED, COPY, IGNORE, KEEP, MASS, MAX, MIN, LevelTable, Particles
 from .config import AdaptivityConfig
@@ -454,12 +454,10 @@ class Adaptivity:
                 if sc > wait:
                     out = L + 1
             if gap > 0 and (out != L or balance != 0):
-                lmin = L
-                lmax = L
-                for k in range(n_nbr[i]):
-                    lj = self.p.level[nbr[i, k]]
-                    lmin = ti.min(lmin, lj)
-                    lmax = ti.max(lmax, lj)
+                lv = ti.Struct(lmin=L, lmax=L)
+                for_all_neighbors(nbr, n_nbr, i, self._task_levels, lv)
+                lmin = lv.lmin
+                lmax = lv.lmax
                 if balance != 0 and split_ok != 0 and out >= L and L - lmin > gap and (ld <= 0 or sc > guard):
                     # 2:1 balance (opt-in): the flow put a neighbour more than `gap` levels finer;
                     # split one level now, whatever the target and the coarser neighbours (the gap
@@ -520,6 +518,20 @@ class Adaptivity:
             d2 += 1
         return d0, d1, d2
 
+    @ti.func
+    def _task_levels(self, i, j, ret: ti.template()):
+        """The finest and coarsest level among i's neighbours (the level gap)."""
+        lj = self.p.level[j]
+        ret.lmin = ti.min(ret.lmin, lj)
+        ret.lmax = ti.max(ret.lmax, lj)
+
+    @ti.func
+    def _task_child_density(self, i, j, ret: ti.template()):
+        """A split child's density at ret.x (support ret.h) from its parent's neighbour j."""
+        dd = ret.x - self.p.x[j]
+        w, _gg = density_terms_ti(dd, dd.dot(dd), density_pair_ih(ret.h, ret.ih, self.p.h[j]))
+        ret.rho += self.p.m[j] * w
+
     @ti.kernel
     def _k_split_fit(self, n: ti.i32, frame: ti.i32, seed: ti.i32, nbr: ti.template(), n_nbr: ti.template(),
                      fit: ti.i32, inv_rho0: ti.f32):
@@ -548,13 +560,9 @@ class Adaptivity:
                     e = 0.0
                     for side in ti.static((-1.0, 1.0)):
                         xc = x0 + side * rcf * u
-                        rho = base
-                        for kk in range(n_nbr[i]):
-                            j = nbr[i, kk]
-                            dd = xc - self.p.x[j]
-                            ih = density_pair_ih(hcf, ihc, self.p.h[j])
-                            w, _gg = density_terms_ti(dd, dd.dot(dd), ih)
-                            rho += self.p.m[j] * w
+                        dens = ti.Struct(x=xc, h=hcf, ih=ihc, rho=base)
+                        for_all_neighbors(nbr, n_nbr, i, self._task_child_density, dens)
+                        rho = dens.rho
                         if ti.static(self._has_boundary):
                             rb, _gb = self.boundary.density(xc, hcf, 1.0 / inv_rho0, self.boundary.n_planes,
                                                             self.boundary.n_boxes)
@@ -643,24 +651,36 @@ class Adaptivity:
             self.alive[i] = 1
 
     @ti.func
-    def _cell(self, p, rad, ox, oy, oz, inv, nx, ny, nz):
-        """Query cell of point p and how many cells a radius ``rad`` (m) reaches (<= grid reach).
+    def _task_propose(self, s, ret: ti.template(), data: ti.template()):
+        """findSameNeighbors' candidate j (slot s): the nearest open particle of the same level
+        within h_ij, by the key (d^2, min pid, max pid)."""
+        j = self.grid.order[s]
+        if j != ret.i and self.state[j] == OPEN and self.p.level[j] == ret.L:
+            d = ret.xi - self.p.x[j]
+            d2 = d.dot(d)
+            hij = 0.5 * (ret.hi + self.p.h[j])
+            if d2 < hij * hij:
+                pj = self.p.pid[j]
+                lo = ti.min(ret.pi, pj)
+                hp = ti.max(ret.pi, pj)
+                if d2 < ret.bd or (d2 == ret.bd and (lo < ret.blo or (lo == ret.blo and hp < ret.bhi))):
+                    ret.bd = d2
+                    ret.blo = lo
+                    ret.bhi = hp
+                    ret.b = j
 
-        The cell is clamped like NeighborGrid's own queries so rows ix-R..ix+R exist; a point in
-        the guard cells (outside the domain) scans the full reach, since the sort clamps
-        particles outside the grid into its border cells.
-        """
-        R = ti.static(self.grid.reach)
-        fx = ti.cast(ti.floor((p[0] - ox) * inv), ti.i32)
-        fy = ti.cast(ti.floor((p[1] - oy) * inv), ti.i32)
-        fz = ti.cast(ti.floor((p[2] - oz) * inv), ti.i32)
-        ix = ti.min(ti.max(fx, R), nx - 1 - R)
-        iy = ti.min(ti.max(fy, R), ny - 1 - R)
-        iz = ti.min(ti.max(fz, R), nz - 1 - R)
-        rq = ti.min(ti.cast(ti.ceil(rad * inv), ti.i32), R)
-        if ix != fx or iy != fy or iz != fz:
-            rq = R
-        return ix, iy, iz, rq
+    @ti.func
+    def _task_overlap(self, s, ret: ti.template(), data: ti.template()):
+        """Fig. 5 d2's rollback test: particle q (slot s), at least as coarse as the merged one,
+        overlaps it (radii, or supports with use_support)."""
+        q = self.grid.order[s]
+        if self.p.level[q] >= ret.L1:
+            d = ret.xs - self.p.x[q]
+            thr = self.p.r[q] + ret.rs
+            if ret.use_support != 0:
+                thr = 0.5 * (ret.hs + self.p.h[q])
+            if d.dot(d) < thr * thr:
+                ret.hit = 1
 
     @ti.kernel
     def _k_propose(self, ox: ti.f32, oy: ti.f32, oz: ti.f32, inv: ti.f32, nx: ti.i32, ny: ti.i32, nz: ti.i32,
@@ -669,6 +689,8 @@ class Adaptivity:
         # candidate of the same level within h_ij. The pair key (d^2, min pid, max pid) is a
         # strict total order and symmetric, so proposals that meet (mutual nearest
         # neighbours) never conflict, and the result does not depend on the scan order.
+        R = ti.static(self.grid.reach)
+        cg = Cells(ox, oy, oz, inv, nx, ny, nz)
         for i in range(n):
             b = -1
             if self.state[i] == OPEN:
@@ -676,35 +698,18 @@ class Adaptivity:
                 L = self.p.level[i]
                 hi = self.p.h[i]
                 pi = self.p.pid[i]
-                bd = 3.0e38
-                blo = 2147483647
-                bhi = 2147483647
                 # same level: h_ij = h_i, so cells within h_i of x_i suffice
-                ix, iy, iz, rq = self._cell(xi, hi, ox, oy, oz, inv, nx, ny, nz)
-                for dz in range(-rq, rq + 1):
-                    for dy in range(-rq, rq + 1):
-                        row = ((iz + dz) * ny + (iy + dy)) * nx + ix
-                        for s in range(self.grid.start[row - rq], self.grid.start[row + rq + 1]):
-                            j = self.grid.order[s]
-                            if j != i and self.state[j] == OPEN and self.p.level[j] == L:
-                                d = xi - self.p.x[j]
-                                d2 = d.dot(d)
-                                hij = 0.5 * (hi + self.p.h[j])
-                                if d2 < hij * hij:
-                                    pj = self.p.pid[j]
-                                    lo = ti.min(pi, pj)
-                                    hp = ti.max(pi, pj)
-                                    if d2 < bd or (d2 == bd and (lo < blo or (lo == blo and hp < bhi))):
-                                        bd = d2
-                                        blo = lo
-                                        bhi = hp
-                                        b = j
+                ret = ti.Struct(i=i, xi=xi, L=L, hi=hi, pi=pi, bd=3.0e38, blo=2147483647, bhi=2147483647, b=-1)
+                for_all_in_reach(xi, hi, self.grid.start, cg, R, True, self._task_propose, ret, ())
+                b = ret.b
             self.best[i] = b
 
     @ti.kernel
     def _k_decide(self, ox: ti.f32, oy: ti.f32, oz: ti.f32, inv: ti.f32, nx: ti.i32, ny: ti.i32, nz: ti.i32,
                   use_support: ti.i32, lmax: ti.i32, n: ti.i32):
         # mutual proposals become pairs; the lower index owns the pair and decides (Alg. 2 l. 6-10)
+        R = ti.static(self.grid.reach)
+        cg = Cells(ox, oy, oz, inv, nx, ny, nz)
         for i in range(n):
             j = self.best[i]
             if j > i and self.state[i] == OPEN:  # noqa: SIM102 - no short-circuit in Taichi: j > i guards best[j]
@@ -718,23 +723,12 @@ class Adaptivity:
                     rs = self.lv_r[L1]
                     # rollback: the merged particle overlaps a particle at least as coarse as
                     # itself (Fig. 5 d2; read from the pre-merge state only)
-                    hit = 0
                     rad = rs + self.lv_r[lmax]               # largest radius test
                     if use_support != 0:
                         rad = 0.5 * (hs + self.lv_h[lmax])   # largest support test
-                    ix, iy, iz, rq = self._cell(xs, rad, ox, oy, oz, inv, nx, ny, nz)
-                    for dz in range(-rq, rq + 1):
-                        for dy in range(-rq, rq + 1):
-                            row = ((iz + dz) * ny + (iy + dy)) * nx + ix
-                            for s in range(self.grid.start[row - rq], self.grid.start[row + rq + 1]):
-                                q = self.grid.order[s]
-                                if self.p.level[q] >= L1:
-                                    d = xs - self.p.x[q]
-                                    thr = self.p.r[q] + rs
-                                    if use_support != 0:
-                                        thr = 0.5 * (hs + self.p.h[q])
-                                    if d.dot(d) < thr * thr:
-                                        hit = 1
+                    ret = ti.Struct(xs=xs, L1=L1, hs=hs, rs=rs, use_support=use_support, hit=0)
+                    for_all_in_reach(xs, rad, self.grid.start, cg, R, True, self._task_overlap, ret, ())
+                    hit = ret.hit
                     if hit != 0:
                         self.state[i] = REJECTED
                         self.state[j] = REJECTED

@@ -13,7 +13,7 @@ import math
 
 import taichi as ti
 
-from ..solver.grid import query_cell, row_gap2
+from ..solver.grid import Cells, for_all_in_reach
 from ..solver.kernels import spiky_grad_ti
 from .terms import FAR_T, HIST_BINS, HIST_DECADES, N_DIRS
 
@@ -102,6 +102,20 @@ def _kernel_spatial(n: ti.i32, mar0: ti.f32, slope: ti.f32, floor_deg: ti.f32, p
         gd_out[i] = gd
 
 
+@ti.func
+def _task_temporal(s, ret: ti.template(), data: ti.template()):
+    """One neighbour's SPH differences of Eq. 6 (data = x, v, m, ρ, order; slots sorted, the
+    particles not: ``order`` maps a slot to its particle)."""
+    j = data[4][s]
+    xij = ret.p - data[0][j]
+    r2 = xij.norm_sqr()
+    if j != ret.i and r2 < ret.Hs * ret.Hs:
+        gw = spiky_grad_ti(xij, ti.sqrt(r2), ret.Hs)
+        vol = data[2][j] / data[3][j]
+        ret.grho += vol * (ti.max(data[3][j], ret.floor) - ret.ci) * gw
+        ret.gv += vol * (data[1][j] - ret.vi).outer_product(gw)
+
+
 @ti.kernel
 def _kernel_temporal(n: ti.i32, support: ti.f32, eps_rho: ti.f32, eps_v: ti.f32, rho_floor: ti.f32, length: ti.f32,
                      unit: ti.f32, gamma_floor: ti.f32, reach: ti.template(),
@@ -117,32 +131,19 @@ def _kernel_temporal(n: ti.i32, support: ti.f32, eps_rho: ti.f32, eps_v: ti.f32,
     arrays need not be reordered. Cells are x-fastest, so the 2 reach + 1 cells of a row are one
     range of slots; rows entirely beyond the support are skipped (as NeighborGrid.build does).
     Gradients: SPH differences with the spiky kernel of radius support * h_i (terms.temporal_raw)."""
-    R = ti.static(reach)
-    cs = 1.0 / inv
+    cg = Cells(ox, oy, oz, inv, nx, ny, nz)
     for i in range(n):
         p = x_in[i]
         vi = v_in[i]
         rhoi = rho_in[i]
-        ci = ti.max(rhoi, rho_floor)
         Hs = support * h_in[i]
-        fx, fy, fz, ix, iy, iz = query_cell(p, ox, oy, oz, inv, R, nx, ny, nz)
-        grho = ti.math.vec3(0.0, 0.0, 0.0)
-        gv = ti.math.mat3(0.0)
-        # only the cells of a row within this particle's own support (cells fit the largest)
-        xlo = ti.max(ti.cast(ti.floor(fx - Hs * inv), ti.i32), ix - R)
-        xhi = ti.min(ti.cast(ti.floor(fx + Hs * inv), ti.i32), ix + R)
-        for dz, dy in ti.static(ti.ndrange((-R, R + 1), (-R, R + 1))):
-            if row_gap2(fy, fz, iy, iz, dy, dz, cs) < Hs * Hs:
-                row = ((iz + dz) * ny + (iy + dy)) * nx
-                for k in range(start_in[row + xlo], start_in[row + xhi + 1]):
-                    j = order_in[k]
-                    xij = p - x_in[j]
-                    r2 = xij.norm_sqr()
-                    if j != i and r2 < Hs * Hs:
-                        gw = spiky_grad_ti(xij, ti.sqrt(r2), Hs)
-                        vol = m_in[j] / rho_in[j]
-                        grho += vol * (ti.max(rho_in[j], rho_floor) - ci) * gw
-                        gv += vol * (v_in[j] - vi).outer_product(gw)
+        ret = ti.Struct(i=i, p=p, vi=vi, ci=ti.max(rhoi, rho_floor), floor=rho_floor, Hs=Hs,
+                        grho=ti.math.vec3(0.0, 0.0, 0.0), gv=ti.math.mat3(0.0))
+        # only the cells within this particle's own support (cells fit the largest)
+        for_all_in_reach(p, Hs, start_in, cg, reach, True, _task_temporal, ret,
+                         (x_in, v_in, m_in, rho_in, order_in))
+        grho = ret.grho
+        gv = ret.gv
         gvn = ti.sqrt((gv * gv).sum())
         raw = length * (grho.norm() / (rhoi + eps_rho) + gvn / (vi.norm() + eps_v))
         gamma = ti.max(ti.exp(0.5 * d_in[i] / unit), gamma_floor)   # Eq. 7

@@ -51,6 +51,59 @@ def row_gap2(fy: ti.f32, fz: ti.f32, iy: ti.i32, iz: ti.i32, dy: ti.template(), 
     return gy * gy + gz * gz
 
 
+# the grid's cell geometry as kernels take it (origin, 1 / cell size, cells per axis)
+Cells = ti.types.struct(ox=ti.f32, oy=ti.f32, oz=ti.f32, inv=ti.f32, nx=ti.i32, ny=ti.i32, nz=ti.i32)
+
+
+@ti.func
+def for_all_neighbors(nbr: ti.template(), n_nbr: ti.template(), i, task: ti.template(), ret: ti.template()):
+    """The one list walk (Genesis' ``for_all_neighbors``): ``task(i, j, ret)`` for every j of
+    i's list (``nbr``, ``n_nbr``: a NeighborGrid's lists), in list order. ``ret``: the caller's
+    struct of per-particle values and sums, which the task reads and updates."""
+    for k in range(n_nbr[i]):
+        task(i, nbr[i, k], ret)
+
+
+@ti.func
+def for_all_in_reach(p, reach, start: ti.template(), cg: ti.template(), R: ti.template(), unroll: ti.template(),
+                     task: ti.template(), ret: ti.template(), data: ti.template()):
+    """The one cell walk: ``task(s, ret, data)`` for every sorted slot s of the cells within
+    ``reach`` (m, at most R cells) of p, rows (z, then y) in order and x ascending within a row
+    (x-fastest cells: a row's cells are one range of slots). Rows and cells entirely beyond the
+    reach are skipped; the task makes its own distance test. A point outside the grid (its cell
+    clamped into the guard cells, where the sort clamps particles too) scans the whole (2R+1)^3
+    cube. ``unroll``: the rows as a compile-time loop (R = reach cells) or a runtime one (the
+    wide support's guard cells, few particles: unrolled, 49 rows only lengthen the compile).
+    ``data``: a tuple of fields the task reads (kernel arguments it cannot capture)."""
+    cs = 1.0 / cg.inv
+    fx, fy, fz, ix, iy, iz = query_cell(p, cg.ox, cg.oy, cg.oz, cg.inv, R, cg.nx, cg.ny, cg.nz)
+    r2 = reach * reach
+    xlo = ti.max(ti.cast(ti.floor(fx - reach * cg.inv), ti.i32), ix - R)
+    xhi = ti.min(ti.cast(ti.floor(fx + reach * cg.inv), ti.i32), ix + R)
+    if (ti.cast(ti.floor(fx), ti.i32) != ix or ti.cast(ti.floor(fy), ti.i32) != iy  # noqa: SIM114
+            or ti.cast(ti.floor(fz), ti.i32) != iz):
+        r2 = 3.0e38
+        xlo = ix - R
+        xhi = ix + R
+    if ti.static(unroll):
+        for dz, dy in ti.static(ti.ndrange((-R, R + 1), (-R, R + 1))):
+            if row_gap2(fy, fz, iy, iz, dy, dz, cs) < r2:
+                row = ((iz + dz) * cg.ny + (iy + dy)) * cg.nx
+                for s in range(start[row + xlo], start[row + xhi + 1]):
+                    task(s, ret, data)
+    else:
+        for dz in range(-R, R + 1):
+            cz = iz + dz
+            gz = ti.max(ti.max(cz - fz, fz - (cz + 1)), 0.0) * cs
+            for dy in range(-R, R + 1):
+                cy = iy + dy
+                gy = ti.max(ti.max(cy - fy, fy - (cy + 1)), 0.0) * cs
+                if gy * gy + gz * gz < r2:
+                    row = (cz * cg.ny + cy) * cg.nx
+                    for s in range(start[row + xlo], start[row + xhi + 1]):
+                        task(s, ret, data)
+
+
 @ti.data_oriented
 class NeighborGrid:
     def __init__(self, lo, hi, cell_size: float, capacity: int, max_neighbors: int, reach: int = 2,
@@ -252,84 +305,44 @@ class NeighborGrid:
                                 self.near_wide[(cz * ny + cy) * nx + cx] = 1
 
     @ti.func
-    def _scan_range(self, i, p, hi, hqi, ihqi, ri2, j0, j1, cnt, pos: ti.template(), h: ti.template(),
-                    hq: ti.template(), ihq: ti.template()):
-        """Append to i's list the j in sorted slots [j0, j1) within their pair reach; returns the
-        count so far (entries beyond max_neighbors counted, not stored)."""
-        K = ti.static(self.max_neighbors)
-        c = cnt
-        for j in range(j0, j1):
-            if j != i:
-                d = p - pos[j]
-                d2 = d.dot(d)
-                if d2 < ri2:
-                    hj = h[j]
-                    hij = hi                  # pair_reach_ti without its pow
-                    if hj > hi:
-                        hij = hj * hqi * ihq[j]
-                    elif hj < hi:
-                        hij = hi * hq[j] * ihqi
-                    if d2 < hij * hij:
-                        if c < K:
-                            self.nbr[i, c] = j
-                        c += 1
-        return c
+    def for_all_neighbors(self, i, task: ti.template(), ret: ti.template()):
+        """:func:`for_all_neighbors` over this grid's lists."""
+        for_all_neighbors(self.nbr, self.n_nbr, i, task, ret)
 
     @ti.func
-    def _scan_rows(self, i, p, hi, hmax, pos: ti.template(), h: ti.template(), hq: ti.template(), ihq: ti.template(),
-              ox, oy, oz, inv, nx, ny, nz, R: ti.template()):
-        """i's neighbours from the (2R + 1)^2 rows around it, for supports up to ``hmax``
-        (<= R cells); returns the count (entries beyond max_neighbors dropped)."""
-        cs = 1.0 / inv
-        fx, fy, fz, ix, iy, iz = query_cell(p, ox, oy, oz, inv, R, nx, ny, nz)
-        # the farthest any j can reach i: its pair reach with the largest support the
-        # cells allow (monotone in h_j), so a fine particle among coarse ones scans only
-        # the rows and cells within that, not within h_max (benchmarks/NOTES.md §8)
+    def _task_list(self, j, ret: ti.template(), data: ti.template()):
+        """Append j to i's list if it is within their pair reach (entries beyond max_neighbors
+        counted, not stored); data = (pos, h, hq, ihq), sorted."""
+        if j != ret.i:
+            d = ret.p - data[0][j]
+            d2 = d.dot(d)
+            if d2 < ret.ri2:
+                hj = data[1][j]
+                hi = ret.hi
+                hij = hi                  # pair_reach_ti without its pow
+                if hj > hi:
+                    hij = hj * ret.hqi * data[3][j]
+                elif hj < hi:
+                    hij = hi * data[2][j] * ret.ihqi
+                if d2 < hij * hij:
+                    if ret.cnt < ti.static(self.max_neighbors):
+                        self.nbr[ret.i, ret.cnt] = j
+                    ret.cnt += 1
+
+    @ti.func
+    def _list_of(self, i, p, hi, hmax, cg: ti.template(), R: ti.template(), unroll: ti.template(),
+                 data: ti.template()):
+        """i's neighbours from the cells within its largest pair reach, for supports up to
+        ``hmax`` (<= R cells); returns the count (entries beyond max_neighbors dropped)."""
+        # the farthest any j can reach i: its pair reach with the largest support the cells
+        # allow (monotone in h_j), so a fine particle among coarse ones scans only the rows and
+        # cells within that, not within h_max (benchmarks/NOTES.md §8)
         ri = hi
         if hmax > hi:
             ri = pair_reach_ti(hi, hmax)
-        ri2 = ri * ri
-        xlo = ti.max(ti.cast(ti.floor(fx - ri * inv), ti.i32), ix - R)
-        xhi = ti.min(ti.cast(ti.floor(fx + ri * inv), ti.i32), ix + R)
-        hqi = hq[i]
-        ihqi = ihq[i]
-        cnt = 0
-        for dz, dy in ti.static(ti.ndrange((-R, R + 1), (-R, R + 1))):
-            # skip rows that lie entirely beyond i's largest reach
-            if row_gap2(fy, fz, iy, iz, dy, dz, cs) < ri2:
-                row = ((iz + dz) * ny + (iy + dy)) * nx
-                cnt = self._scan_range(i, p, hi, hqi, ihqi, ri2, self.start[row + xlo], self.start[row + xhi + 1],
-                                       cnt, pos, h, hq, ihq)
-        return cnt
-
-    @ti.func
-    def _scan_rows_wide(self, i, p, hi, hmax, pos: ti.template(), h: ti.template(), hq: ti.template(),
-                        ihq: ti.template(), ox, oy, oz, inv, nx, ny, nz):
-        """:meth:`_scan_rows` over ``guard`` cells each side, with runtime row loops (few
-        particles take it; unrolled, its 49 rows would only lengthen the compile)."""
-        G = ti.static(self.guard)
-        cs = 1.0 / inv
-        fx, fy, fz, ix, iy, iz = query_cell(p, ox, oy, oz, inv, G, nx, ny, nz)
-        ri = hi
-        if hmax > hi:
-            ri = pair_reach_ti(hi, hmax)
-        ri2 = ri * ri
-        xlo = ti.max(ti.cast(ti.floor(fx - ri * inv), ti.i32), ix - G)
-        xhi = ti.min(ti.cast(ti.floor(fx + ri * inv), ti.i32), ix + G)
-        hqi = hq[i]
-        ihqi = ihq[i]
-        cnt = 0
-        for dz in range(-G, G + 1):
-            cz = iz + dz
-            gz = ti.max(ti.max(cz - fz, fz - (cz + 1)), 0.0) * cs
-            for dy in range(-G, G + 1):
-                cy = iy + dy
-                gy = ti.max(ti.max(cy - fy, fy - (cy + 1)), 0.0) * cs
-                if gy * gy + gz * gz < ri2:
-                    row = (cz * ny + cy) * nx
-                    cnt = self._scan_range(i, p, hi, hqi, ihqi, ri2, self.start[row + xlo],
-                                           self.start[row + xhi + 1], cnt, pos, h, hq, ihq)
-        return cnt
+        ret = ti.Struct(i=i, p=p, hi=hi, hqi=data[2][i], ihqi=data[3][i], ri2=ri * ri, cnt=0)
+        for_all_in_reach(p, ri, self.start, cg, R, unroll, self._task_list, ret, data)
+        return ret.cnt
 
     @ti.kernel
     def _k_build(self, pos: ti.template(), h: ti.template(), hq: ti.template(), ihq: ti.template(),
@@ -339,6 +352,7 @@ class NeighborGrid:
         R = ti.static(self.reach)
         G = ti.static(self.guard)
         hmax = R / inv
+        cg = Cells(ox, oy, oz, inv, nx, ny, nz)
         for i in range(n):
             cnt = 0
             if active[i] != 0:
@@ -352,10 +366,10 @@ class NeighborGrid:
                         cz = ti.min(ti.max(ti.cast(ti.floor((p[2] - oz) * inv), ti.i32), 0), nz - 1)
                         near = self.near_wide[(cz * ny + cy) * nx + cx]
                 if near == 0:
-                    cnt = self._scan_rows(i, p, hi, hmax, pos, h, hq, ihq, ox, oy, oz, inv, nx, ny, nz, R)
+                    cnt = self._list_of(i, p, hi, hmax, cg, R, True, (pos, h, hq, ihq))
                 else:
                     if ti.static(G > R):
-                        cnt = self._scan_rows_wide(i, p, hi, h_wide, pos, h, hq, ihq, ox, oy, oz, inv, nx, ny, nz)
+                        cnt = self._list_of(i, p, hi, h_wide, cg, G, False, (pos, h, hq, ihq))
             self.n_nbr[i] = ti.min(cnt, self.max_neighbors)
             self.n_raw[i] = cnt
 
@@ -390,4 +404,4 @@ def cell_size_for(h_max: float) -> float:
     return float(h_max) * (1.0 + 1e-6)
 
 
-__all__ = ["NeighborGrid", "brute_force_neighbors", "cell_size_for", "math"]
+__all__ = ["Cells", "NeighborGrid", "for_all_in_reach", "for_all_neighbors", "brute_force_neighbors", "cell_size_for", "math"]

@@ -34,16 +34,6 @@ PAIR_EXP = 0.3            # h_ij = h_i^(1-a) h_j^a for the density of i (a = 0.3
 
 
 @ti.func
-def poly6_ti(r2: ti.f32, h: ti.f32) -> ti.f32:
-    w = 0.0
-    h2 = h * h
-    if r2 < h2:
-        d = h2 - r2
-        w = POLY6 / (h2 * h2 * h2 * h2 * h) * d * d * d
-    return w
-
-
-@ti.func
 def spiky_grad_ti(xij, r: ti.f32, h: ti.f32):
     """∇_i W_spiky(x_i - x_j); zero at r = 0 and r >= h."""
     g = ti.Vector([0.0, 0.0, 0.0])
@@ -234,11 +224,6 @@ def cubic_np(r: np.ndarray, h) -> np.ndarray:
     q = np.asarray(r, dtype=np.float64) / h
     w = np.where(q < 0.5, 6.0 * q * q * (q - 1.0) + 1.0, 2.0 * np.clip(1.0 - q, 0.0, None) ** 3)
     return CUBIC / np.asarray(h, dtype=np.float64) ** 3 * w
-
-
-def density_pair_support_np(hi, hj):
-    """h_ij for the density of i: h_i^(1-a) h_j^a (a = PAIR_EXP)."""
-    return np.asarray(hi, np.float64) ** (1.0 - PAIR_EXP) * np.asarray(hj, np.float64) ** PAIR_EXP
 
 
 def pair_reach_np(hi, hj):

@@ -36,8 +36,9 @@ import taichi as ti
 from ..config import SolverConfig
 from ..timing import ms_since
 from .boundary import Boundary
+from .forces import DEFAULT_FORCES, NonPressureForce, vec3
 from .grid import NeighborGrid, cell_size_for
-from .kernels import (CUBIC, PAIR_EXP, cubic_np, density_pair_ih_q, density_terms_ti, inv_pair_support, pair_terms_ti,
+from .kernels import (CUBIC, PAIR_EXP, density_pair_ih_q, density_terms_ti, inv_pair_support, pair_terms_ti,
                       spiky_grad_np)
 from .particles import COPY, IGNORE, KEEP, MASS, LevelTable, Particles
 
@@ -75,15 +76,6 @@ def rest_denominator(table: LevelTable, level: int = 0) -> float:
     gw = spiky_grad_np(-p, h)  # ∇_i W(x_i - x_j) with x_i = 0
     s = m * np.sum(gw * gw) + np.sum((m * gw.sum(0)) ** 2) / m
     return s / table.rest_density**2
-
-
-def lattice_density(table: LevelTable, level: int = 0) -> float:
-    """Σ_j m W(x_ij, h) (the cubic density kernel) over a full rest lattice, self included (kg/m^3)."""
-    dx = float(table.spacing(level)); h = float(table.support(level)); m = float(table.mass(level))
-    k = int(np.ceil(h / dx)) + 1
-    g = np.arange(-k, k + 1) * dx
-    p = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
-    return float(m * cubic_np(np.linalg.norm(p, axis=1), h).sum())
 
 
 @ti.data_oriented
@@ -179,6 +171,44 @@ class PBFSolver:
         self._alloc_lo = lo_l
         self.g = np.asarray(cfg.gravity, np.float32)
         self._scorr_n = int(cfg.scorr_n)  # compile-time power
+        # the non-pressure forces of the velocity pass, in order (solver/forces.py); add_force
+        # appends one before the first substep (the pass is compiled with the list)
+        self.forces: list[NonPressureForce] = [F(self) for F in DEFAULT_FORCES]
+        self._pass_type = None
+
+    def add_force(self, force: NonPressureForce) -> NonPressureForce:
+        """Append a non-pressure force (a :class:`~vipfluid.solver.forces.NonPressureForce` made
+        with this solver) to the velocity pass; before the first substep."""
+        if self._pass_type is not None:
+            raise RuntimeError(f"add_force({force.name!r}): the velocity pass is compiled with its forces; "
+                               "add forces before the first substep")
+        if not isinstance(force, NonPressureForce) or force.s is not self:
+            raise TypeError("add_force: expected a NonPressureForce made with this solver")
+        self.forces.append(force)
+        return force
+
+    def force(self, name: str) -> NonPressureForce:
+        """The force of the velocity pass called ``name``."""
+        for f in self.forces:
+            if f.name == name:
+                return f
+        raise KeyError(f"no force {name!r}; the solver has {[f.name for f in self.forces]}")
+
+    def _prepare_forces(self) -> None:
+        """Each force's parameters of this substep; the first time, the velocity pass's struct of
+        per-particle values and sums (the solver's, then every force's ``acc``)."""
+        if self._pass_type is None:
+            fields = {"xi": vec3, "vi": vec3, "hi": ti.f32, "ihi": ti.f32, "mi": ti.f32, "dt": ti.f32,
+                      "rho0": ti.f32, "k_force": ti.f32, "h0": ti.f32, "inv_wdq": ti.f32, "ghat": vec3,
+                      "n_planes": ti.i32, "n_boxes": ti.i32, "fc": vec3, "a": vec3, "dv": vec3}
+            for f in self.forces:
+                for k, t in f.acc.items():
+                    if k in fields:
+                        raise ValueError(f"force {f.name!r}: its sum {k!r} is already a field of the velocity pass")
+                    fields[k] = t
+            self._pass_type = ti.types.struct(**fields)
+        for f in self.forces:
+            f.update(self.cfg)
 
     def set_level_range(self, lo: int, hi: int, counts=None) -> None:
         """Tell the grid which levels exist, so its cells fit the largest support present.
@@ -278,8 +308,8 @@ class PBFSolver:
             self.passive.splat(n, self.p.x, self.p.v, self.p.m, self.p.level, self.active, 1)
             self._k_passive(n, dt, self.b.n_planes, self.b.n_boxes)
         ghat = g / max(float(np.linalg.norm(g)), 1e-12)
-        self._k_vorticity_xsph(n, dt, cfg.vorticity_epsilon, rho0, cfg.wall_friction,
-                               ghat[0], ghat[1], ghat[2], self.b.n_planes, self.b.n_boxes,
+        self._prepare_forces()
+        self._k_vorticity_xsph(n, dt, rho0, ghat[0], ghat[1], ghat[2], self.b.n_planes, self.b.n_boxes,
                                k_force, self.h0, cfg.scorr_dq)
         self._k_finish(n)
         self._tick("velocity")
@@ -364,17 +394,102 @@ class PBFSolver:
             xi = self.p.x[i]
             hi = self.p.h[i]
             ihi = 1.0 / hi
-            hqi = self.hq[i]
-            rho = self.p.m[i] * CUBIC * ihi * ihi * ihi
-            for k in range(self.grid.n_nbr[i]):
-                j = self.grid.nbr[i, k]
-                d = xi - self.p.x[j]
-                r2 = d.dot(d)
-                ih = density_pair_ih_q(hi, ihi, self.p.h[j], hqi, self.ihq[j])
-                w, _gw = density_terms_ti(d, r2, ih)
-                rho += self.p.m[j] * w
+            ret = ti.Struct(xi=xi, hi=hi, ihi=ihi, hqi=self.hq[i], rho=self.p.m[i] * CUBIC * ihi * ihi * ihi)
+            self.grid.for_all_neighbors(i, self._task_density_x, ret)
             rb, _gb = self.b.density(xi, hi, rho0, n_planes, n_boxes)
-            self.rho[i] = rho + rb
+            self.rho[i] = ret.rho + rb
+
+    # ------------------------------------------------------------------ the pair terms (list walks)
+    @ti.func
+    def _density_pair(self, ret: ti.template(), j, d, r2):
+        """W and ∇_i W of the density pair (i, j), support h_ij = h_i^(1-a) h_j^a (kernels.py):
+        the one place the density passes take a pair's support."""
+        return density_terms_ti(d, r2, density_pair_ih_q(ret.hi, ret.ihi, self.p.h[j], ret.hqi, self.ihq[j]))
+
+    @ti.func
+    def _task_density_x(self, i, j, ret: ti.template()):
+        d = ret.xi - self.p.x[j]
+        w, _gw = self._density_pair(ret, j, d, d.dot(d))
+        ret.rho += self.p.m[j] * w
+
+    @ti.func
+    def _task_lambda(self, i, j, ret: ti.template()):
+        d = ret.xi - self.xp[j]
+        mj = self.p.m[j]
+        w, gw = self._density_pair(ret, j, d, d.dot(d))
+        ret.rho += mj * w
+        ret.gi += mj * gw
+        ret.ss += mj * gw.dot(gw)
+
+    @ti.func
+    def _task_delta(self, i, j, ret: ti.template()):
+        d = ret.xi - self.xp[j]
+        r2 = d.dot(d)
+        hj = self.p.h[j]
+        mj = self.p.m[j]
+        hi = ret.hi
+        ihi = ret.ihi
+        _w, gw = self._density_pair(ret, j, d, r2)     # ∇_i W(x_ij, h_ij): constraint i
+        gj = gw                                 # ∇_i W(x_ij, h_ji): constraint j
+        gs = gw                                 # symmetric pair gradient for s_corr
+        ihs = ihi
+        if hj != hi:
+            ihj = 1.0 / hj
+            _wj, gj = density_terms_ti(d, r2, density_pair_ih_q(hj, ihj, hi, self.hq[j], ret.ihqi))
+            gs = 0.5 * (gw + gj)
+            ihs = inv_pair_support(hi, ihi, hj)
+        corr = 0.0
+        if ret.k_corr > 0.0:
+            # s_corr = -k (W(r)/W(Δq h))^n, in units of the λ of a unit compression
+            wn, s5 = self._scorr_shape(ti.max(1.0 - r2 * ihs * ihs, 0.0), ihs, ret.inv_wdq, ret.h0)
+            corr = -ret.k_corr * wn * s5
+        mi = ret.mi
+        li = ret.li
+        mr = 1.0
+        sym = 1.0
+        if mj != mi:  # mixed levels; equal masses need no division
+            mr = mj / mi
+            sym = 2.0 * mr / (1.0 + mr)
+        ret.acc += (mr * li) * gw + self.lam[j] * gj + (sym * corr) * gs
+        react = -(li * gw + (2.0 - sym) * corr * gs) * ret.inv_rho0
+        if self.active[j] == 0:
+            # an unsolved neighbour still takes the reaction of constraint i (Newton's
+            # third law: the pair's correction keeps Σ m Δx = 0, docs/decisions/temporal-substeps.md)
+            ti.atomic_add(self.dx[j], react)
+
+    @ti.func
+    def _scorr_shape(self, sq, ihs, inv_wdq, h0):
+        """(W(r)/W(Δq h))^n and (h_ij/h0)^5 of s_corr (Macklin & Müller 2013 Eq. 13; the W ratio as
+        (1 - r^2/h^2)^3 ratios of the poly6 form, the (h/h0)^5 the λ unit of a coarser pair)."""
+        w = sq * inv_wdq   # sq = 1 - r^2/h_ij^2, clamped at 0
+        w3 = w * w * w
+        wn = 1.0
+        for _ in ti.static(range(self._scorr_n)):
+            wn *= w3
+        sc = 1.0 / (ihs * h0)
+        return wn, sc * sc * sc * sc * sc
+
+    @ti.func
+    def _task_velocity(self, i, j, ret: ti.template()):
+        """The velocity pass's pair (i, j): s_corr as a force, then every non-pressure force's term."""
+        d = ret.xi - self.xp[j]
+        r2 = d.dot(d)
+        mj = self.p.m[j]
+        ihs = inv_pair_support(ret.hi, ret.ihi, self.p.h[j])
+        wk, gw, sq = pair_terms_ti(d, r2, ihs)
+        if ret.k_force > 0.0:
+            # s_corr as a force: -k (W/W(Δq h))^n (h_ij/h0)^5 along the pair gradient,
+            # 2 m_j/(m_i+m_j) of it on i (Σ m Δv = 0), per unit time
+            wn, s5 = self._scorr_shape(sq, ihs, ret.inv_wdq, ret.h0)
+            fp = (ret.k_force * wn * s5 / (ret.mi + mj)) * gw
+            ret.fc += (2.0 * mj) * fp
+            if self.active[j] == 0:
+                # an unsolved neighbour takes the reaction (its velocity change, in dx:
+                # _k_passive cleared it, _k_finish adds it; Newton's third law)
+                ti.atomic_add(self.dx[j], (2.0 * ret.mi * ret.dt / ret.rho0) * fp)
+        pr = ti.Struct(j=j, d=d, r2=r2, w=wk, gw=gw, mj=mj, vij=self.p.v[j] - ret.vi)
+        for f in ti.static(self.forces):
+            f.pair(i, pr, ret)
 
     def capture_reference(self, ref) -> None:
         """ref_i = ρ_i/ρ0 - 1 - δ_i: the constraint each particle reads now (before an event;
@@ -566,19 +681,12 @@ class PBFSolver:
             ihi = 1.0 / hi
             hqi = self.hq[i]
             mi = self.p.m[i]
-            rho = mi * CUBIC * ihi * ihi * ihi
-            gi = ti.Vector([0.0, 0.0, 0.0])
-            ss = 0.0
-            for k in range(self.grid.n_nbr[i]):
-                j = self.grid.nbr[i, k]
-                d = xi - self.xp[j]
-                r2 = d.dot(d)
-                ih = density_pair_ih_q(hi, ihi, self.p.h[j], hqi, self.ihq[j])
-                mj = self.p.m[j]
-                w, gw = density_terms_ti(d, r2, ih)
-                rho += mj * w
-                gi += mj * gw
-                ss += mj * gw.dot(gw)
+            ret = ti.Struct(xi=xi, hi=hi, ihi=ihi, hqi=hqi, rho=mi * CUBIC * ihi * ihi * ihi,
+                            gi=ti.Vector([0.0, 0.0, 0.0]), ss=0.0)
+            self.grid.for_all_neighbors(i, self._task_lambda, ret)
+            rho = ret.rho
+            gi = ret.gi
+            ss = ret.ss
             rb, gb = self.b.density(xi, hi, rho0, n_planes, n_boxes)
             rho += rb
             gi += gb
@@ -600,51 +708,13 @@ class PBFSolver:
                 continue
             xi = self.xp[i]
             hi = self.p.h[i]
-            ihi = 1.0 / hi
-            hqi = self.hq[i]
-            ihqi = self.ihq[i]
             mi = self.p.m[i]
             li = self.lam[i]
-            acc = ti.Vector([0.0, 0.0, 0.0])
-            for k in range(self.grid.n_nbr[i]):
-                j = self.grid.nbr[i, k]
-                d = xi - self.xp[j]
-                r2 = d.dot(d)
-                hj = self.p.h[j]
-                mj = self.p.m[j]
-                ih = density_pair_ih_q(hi, ihi, hj, hqi, self.ihq[j])
-                _w, gw = density_terms_ti(d, r2, ih)     # ∇_i W(x_ij, h_ij): constraint i
-                gj = gw                                 # ∇_i W(x_ij, h_ji): constraint j
-                gs = gw                                 # symmetric pair gradient for s_corr
-                ihs = ihi
-                if hj != hi:
-                    ihj = 1.0 / hj
-                    _wj, gj = density_terms_ti(d, r2, density_pair_ih_q(hj, ihj, hi, self.hq[j], ihqi))
-                    gs = 0.5 * (gw + gj)
-                    ihs = inv_pair_support(hi, ihi, hj)
-                sq = ti.max(1.0 - r2 * ihs * ihs, 0.0)
-                corr = 0.0
-                if k_corr > 0.0:
-                    # s_corr = -k (W(r)/W(Δq h))^n, in units of the λ of a unit compression
-                    w = sq * inv_wdq
-                    w3 = w * w * w
-                    wn = 1.0
-                    for _ in ti.static(range(self._scorr_n)):
-                        wn *= w3
-                    s = 1.0 / (ihs * h0)
-                    corr = -k_corr * wn * (s * s * s * s * s)
-                mr = 1.0
-                sym = 1.0
-                if mj != mi:  # mixed levels; equal masses need no division
-                    mr = mj / mi
-                    sym = 2.0 * mr / (1.0 + mr)
-                acc += (mr * li) * gw + self.lam[j] * gj + (sym * corr) * gs
-                react = -(li * gw + (2.0 - sym) * corr * gs) * inv_rho0
-                if self.active[j] == 0:
-                    # an unsolved neighbour still takes the reaction of constraint i (Newton's
-                    # third law: the pair's correction keeps Σ m Δx = 0, docs/decisions/temporal-substeps.md)
-                    ti.atomic_add(self.dx[j], react)
-            acc *= inv_rho0
+            ret = ti.Struct(xi=xi, hi=hi, ihi=1.0 / hi, hqi=self.hq[i], ihqi=self.ihq[i], mi=mi, li=li,
+                            k_corr=k_corr, h0=h0, inv_wdq=inv_wdq, inv_rho0=inv_rho0,
+                            acc=ti.Vector([0.0, 0.0, 0.0]))
+            self.grid.for_all_neighbors(i, self._task_delta, ret)
+            acc = ret.acc * inv_rho0
             rb, gb = self.b.density(xi, hi, rho0, n_planes, n_boxes)
             acc += li * gb * (inv_rho0 / mi)
             self.dx[i] = acc
@@ -659,71 +729,73 @@ class PBFSolver:
         for i in range(n):
             if self.active[i] != 0:    # an unsolved particle keeps its predicted v (_k_passive)
                 self.p.v[i] = (self.xp[i] - self.p.x[i]) * inv_dt
-            # the particle's XSPH blend this substep: c + boost per substep (xs = 0), or
-            # 1 - exp(-(c + boost) dt/dt_ref) (xs = dt/dt_ref): the same blend per second at any dt
-            a = c_xsph + self.xsph_boost[i]
-            if xs > 0.0:
-                a = 1.0 - ti.exp(-a * xs)
-            self.xsph_e[i] = a
+            self._xsph_blend(i, c_xsph, xs)
+
+    @ti.func
+    def _xsph_blend(self, i, c_xsph, xs):
+        # the particle's XSPH blend this substep: c + boost per substep (xs = 0), or
+        # 1 - exp(-(c + boost) dt/dt_ref) (xs = dt/dt_ref): the same blend per second at any dt
+        a = c_xsph + self.xsph_boost[i]
+        if xs > 0.0:
+            a = 1.0 - ti.exp(-a * xs)
+        self.xsph_e[i] = a
 
     @ti.kernel
-    def _k_vorticity_xsph(self, n: ti.i32, dt: ti.f32, eps_v: ti.f32, rho0: ti.f32,
-                          k_wall: ti.f32, gx: ti.f32, gy: ti.f32, gz: ti.f32, n_planes: ti.i32, n_boxes: ti.i32,
-                          k_force: ti.f32, h0: ti.f32, dq: ti.f32):
-        """One pass: ω_i = Σ_j (m_j/ρ_j) (v_j - v_i) × ∇_i W_ij, XSPH, and the confinement force.
-
-        The location vector N = η/|η|, η = ∇|ω|, uses the neighbours' |ω| of the previous
-        substep (stored in ``wabs``), which saves a second neighbour pass (NOTES.md)."""
+    def _k_xsph_blend(self, n: ti.i32, c_xsph: ti.f32, xs: ti.f32):
         for i in range(n):
+            self._xsph_blend(i, c_xsph, xs)
+
+    def apply_forces(self, dt: float) -> None:
+        """The velocity pass alone on the present state (x* = x, lists and densities at x, every
+        particle solved): every force of ``forces`` and s_corr change v over ``dt``; positions
+        stay. For tests and tools (a force's effect on a known velocity field)."""
+        n = self.p.n
+        if n == 0:
+            return
+        self.measure_density(project=False)
+        self._k_xsph_blend(n, self.cfg.xsph_c, dt / self.cfg.dt_ref if self.cfg.xsph_mode == "rate" else 0.0)
+        g = self.g
+        ghat = g / max(float(np.linalg.norm(g)), 1e-12)
+        k_force = self.cfg.scorr_k * self.lam_ref0 / self.cfg.dt_ref**2 if self.cfg.scorr_mode == "force" else 0.0
+        self._prepare_forces()
+        self._k_vorticity_xsph(n, dt, self.table.rest_density, ghat[0], ghat[1], ghat[2], self.b.n_planes,
+                               self.b.n_boxes, k_force, self.h0, self.cfg.scorr_dq)
+        self._k_finish(n)
+
+    @ti.kernel
+    def _k_vorticity_xsph(self, n: ti.i32, dt: ti.f32, rho0: ti.f32, gx: ti.f32, gy: ti.f32, gz: ti.f32,
+                          n_planes: ti.i32, n_boxes: ti.i32, k_force: ti.f32, h0: ti.f32, dq: ti.f32):
+        """The velocity pass (Alg. 1 l. 22): one walk of each solved particle's list gives s_corr
+        as a force and every non-pressure force's sums (``self.forces``, solver/forces.py); then
+        v_i + dt (a - f_scorr/ρ0) + dv and the forces' velocity filters, into ``v2``."""
+        for i in range(n):
+            inv_wdq = 1.0 / (1.0 - dq * dq)   # in the loop, as before: hoisted, the bits change (fast math)
             if self.active[i] == 0:    # grid velocity, kept as it is (Alg. 3 l. 15)
                 self.v2[i] = self.p.v[i]
                 self.omega[i] = ti.Vector([0.0, 0.0, 0.0])
                 continue
-            vi = self.p.v[i]; xi = self.xp[i]; hi = self.p.h[i]; ihi = 1.0 / hi
-            wprev = self.wabs[i]
-            ei = self.xsph_e[i]
-            w = ti.Vector([0.0, 0.0, 0.0])
-            eta = ti.Vector([0.0, 0.0, 0.0])
-            visc = ti.Vector([0.0, 0.0, 0.0])
-            fc = ti.Vector([0.0, 0.0, 0.0])
-            mi = self.p.m[i]
-            inv_wdq = 1.0 / (1.0 - dq * dq)
-            for k in range(self.grid.n_nbr[i]):
-                j = self.grid.nbr[i, k]
-                d = xi - self.xp[j]
-                r2 = d.dot(d)
-                mj = self.p.m[j]
-                ihs = inv_pair_support(hi, ihi, self.p.h[j])
-                wk, gw, sq = pair_terms_ti(d, r2, ihs)
-                if k_force > 0.0:
-                    # s_corr as a force: -k (W/W(Δq h))^n (h_ij/h0)^5 along the pair gradient,
-                    # 2 m_j/(m_i+m_j) of it on i (Σ m Δv = 0), per unit time
-                    wr = sq * inv_wdq
-                    w3 = wr * wr * wr
-                    wn = 1.0
-                    for _ in ti.static(range(self._scorr_n)):
-                        wn *= w3
-                    sc = 1.0 / (ihs * h0)
-                    fp = (k_force * wn * (sc * sc * sc * sc * sc) / (mi + mj)) * gw
-                    fc += (2.0 * mj) * fp
-                    if self.active[j] == 0:
-                        # an unsolved neighbour takes the reaction (its velocity change, in dx:
-                        # _k_passive cleared it, _k_finish adds it; Newton's third law)
-                        ti.atomic_add(self.dx[j], (2.0 * mi * dt / rho0) * fp)
-                vij = self.p.v[j] - vi
-                # XSPH, symmetric weights c_ij m_j/ρ0 so that Σ m_i Δv_i = 0
-                visc += (0.5 * (ei + self.xsph_e[j])) * (mj / rho0) * wk * vij
-                vol = mj / self.rho[j]
-                w += vol * vij.cross(gw)
-                eta += vol * (self.wabs[j] - wprev) * gw
-            self.omega[i] = w
-            f = ti.Vector([0.0, 0.0, 0.0])
-            en = eta.norm()
-            if eps_v > 0.0 and en > 1e-9:
-                f = eps_v * (eta / en).cross(w)   # vorticity confinement, ε (N × ω)
-            vnew = vi + dt * (f - fc / rho0) + visc
-            if k_wall > 0.0:
-                vnew = self.b.friction(xi, vnew, hi, k_wall * dt, ti.Vector([gx, gy, gz]), n_planes, n_boxes)
+            vi = self.p.v[i]
+            hi = self.p.h[i]
+            ret = self._pass_type(0)
+            ret.xi = self.xp[i]
+            ret.vi = vi
+            ret.hi = hi
+            ret.ihi = 1.0 / hi
+            ret.mi = self.p.m[i]
+            ret.dt = dt
+            ret.rho0 = rho0
+            ret.k_force = k_force
+            ret.h0 = h0
+            ret.inv_wdq = inv_wdq
+            ret.ghat = ti.Vector([gx, gy, gz])
+            ret.n_planes = n_planes
+            ret.n_boxes = n_boxes
+            self.grid.for_all_neighbors(i, self._task_velocity, ret)
+            for f in ti.static(self.forces):
+                f.finish(i, ret)
+            vnew = vi + dt * (ret.a - ret.fc / rho0) + ret.dv
+            for f in ti.static(self.forces):
+                vnew = f.correct(i, ret, vnew)
             self.v2[i] = vnew
 
     @ti.kernel
@@ -781,16 +853,6 @@ class PBFSolver:
                     rmin = ti.min(rmin, r)
             self._red_a[b] = mx
             self._red_b[b] = rmin
-
-    @ti.kernel
-    def _k_reduce_mass(self, n: ti.i32, nb: ti.i32):
-        for b in range(nb):
-            s = 0.0
-            for k in range(RED_BLOCK):
-                i = b * RED_BLOCK + k
-                if i < n:
-                    s += self.p.m[i]
-            self._red_a[b] = s
 
     # ------------------------------------------------------------------ emission
     def set_disc(self, pts: np.ndarray) -> None:
