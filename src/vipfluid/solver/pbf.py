@@ -279,7 +279,7 @@ class PBFSolver:
             k_corr *= (dt / cfg.dt_ref) ** 2
         # "force": s_corr is a pair force of the velocity pass (an artificial pressure after the
         # projection), the acceleration whose displacement over dt_ref is the printed s_corr
-        k_force = cfg.scorr_k * self.lam_ref0 / cfg.dt_ref**2 if cfg.scorr_mode == "force" else 0.0
+        k_force = self._scorr_force_k()
         if k_force > 0.0:
             k_corr = 0.0
         it = 0
@@ -301,17 +301,12 @@ class PBFSolver:
                 break
         self._tick("iterations")
         # XSPH per substep, or per dt_ref of simulated time (exponential in dt: a blend <= 1)
-        xs = dt / cfg.dt_ref if cfg.xsph_mode == "rate" else 0.0
-        self._k_velocity(n, 1.0 / dt, cfg.xsph_c, xs)
+        self._k_velocity(n, 1.0 / dt, cfg.xsph_c, self._xsph_rate(dt))
         if self.n_inactive:
             # Alg. 3 l. 13-15: solved velocities to the grid, grid velocities to the others
             self.passive.splat(n, self.p.x, self.p.v, self.p.m, self.p.level, self.active, 1)
             self._k_passive(n, dt, self.b.n_planes, self.b.n_boxes)
-        ghat = g / max(float(np.linalg.norm(g)), 1e-12)
-        self._prepare_forces()
-        self._k_vorticity_xsph(n, dt, rho0, ghat[0], ghat[1], ghat[2], self.b.n_planes, self.b.n_boxes,
-                               k_force, self.h0, cfg.scorr_dq)
-        self._k_finish(n)
+        self._velocity_pass(n, dt, k_force)
         self._tick("velocity")
         return SubstepStats(dt, it, err_mean, err_max, max_nbr, removed)
 
@@ -753,10 +748,23 @@ class PBFSolver:
         if n == 0:
             return
         self.measure_density(project=False)
-        self._k_xsph_blend(n, self.cfg.xsph_c, dt / self.cfg.dt_ref if self.cfg.xsph_mode == "rate" else 0.0)
+        self._k_xsph_blend(n, self.cfg.xsph_c, self._xsph_rate(dt))
+        self._velocity_pass(n, dt, self._scorr_force_k())
+
+    def _scorr_force_k(self) -> float:
+        """s_corr's force constant (scorr_mode "force": the acceleration whose displacement over
+        dt_ref is the printed s_corr); 0 in the other modes."""
+        cfg = self.cfg
+        return cfg.scorr_k * self.lam_ref0 / cfg.dt_ref**2 if cfg.scorr_mode == "force" else 0.0
+
+    def _xsph_rate(self, dt: float) -> float:
+        """dt/dt_ref for XSPH as a rate (xsph_mode "rate"); 0: the blend per substep."""
+        return dt / self.cfg.dt_ref if self.cfg.xsph_mode == "rate" else 0.0
+
+    def _velocity_pass(self, n: int, dt: float, k_force: float) -> None:
+        """s_corr as a force and the non-pressure forces (``forces``), then v and x committed."""
         g = self.g
         ghat = g / max(float(np.linalg.norm(g)), 1e-12)
-        k_force = self.cfg.scorr_k * self.lam_ref0 / self.cfg.dt_ref**2 if self.cfg.scorr_mode == "force" else 0.0
         self._prepare_forces()
         self._k_vorticity_xsph(n, dt, self.table.rest_density, ghat[0], ghat[1], ghat[2], self.b.n_planes,
                                self.b.n_boxes, k_force, self.h0, self.cfg.scorr_dq)
