@@ -65,6 +65,45 @@ def test_xsph_conserves_momentum_and_damps_only_relative_motion():
     np.testing.assert_allclose(p.numpy()["v"], np.float32([0.3, -0.1, 0.2]) + 0 * x, atol=1e-6)
 
 
+def test_vorticity_is_the_curl():
+    p, sv, x, dx = _lattice(n=11, vorticity_epsilon=5.0)
+    c = x.mean(0)
+    omega = np.float32([0.0, 0.0, 2.0])                                  # rigid rotation about z
+    v = np.cross(omega, x - c).astype(np.float32)
+    _set_v(p, v)
+    sv.apply_forces(1e-3)
+    d = p.numpy()
+    w = sv.omega.to_numpy()[: len(x)]
+    inside = _interior(d["x"], dx)
+    # ω = ∇ × v = 2 Ω for a rigid rotation (the SPH estimate inside the lattice, a few % low)
+    wz = w[inside, 2]
+    assert np.all(wz > 0), "ω must point along Ω (the curl), not against it"
+    assert 0.8 * 2 * omega[2] < np.median(wz) < 1.1 * 2 * omega[2]
+    assert np.abs(w[inside, :2]).max() < 0.05 * 2 * omega[2]
+
+
+def test_vorticity_confinement_spins_a_vortex_core_up():
+    # a Gaussian vortex about z: |ω| peaks on the axis, so N = ∇|ω|/|∇|ω|| points inwards and
+    # f = ε (N × ω) along the flow (Fedkiw et al. 2001): the tangential speed grows in the core
+    p, sv, x, dx = _lattice(n=13, vorticity_epsilon=5.0)
+    c = x.mean(0)
+    r = x - c
+    r[:, 2] = 0.0
+    rr = np.linalg.norm(r, axis=1)
+    a = 3.0 * dx
+    theta = np.cross(np.float32([0.0, 0.0, 1.0]), r) / np.maximum(rr, 1e-9)[:, None]
+    speed = 0.5 * (rr / a) * np.exp(-(rr / a) ** 2)                  # a smooth core, 0 on the axis
+    _set_v(p, (speed[:, None] * theta).astype(np.float32))
+    sv.apply_forces(1e-3)                  # |ω| of this field into wabs (η reads the last pass's)
+    v1 = p.numpy()["v"]
+    sv.apply_forces(1e-3)
+    d = p.numpy()
+    dv = ((d["v"] - v1) * theta).sum(1)
+    core = _interior(d["x"], dx) & (rr > 0.5 * a) & (rr < 1.5 * a)
+    assert core.sum() > 20
+    assert np.median(dv[core]) > 0.0, "confinement must spin the vortex up, not down"
+
+
 def test_vorticity_confinement_is_off_at_epsilon_zero_and_for_uniform_flow():
     p, sv, x, _dx = _lattice(vorticity_epsilon=5.0)
     u = np.tile(np.float32([0.2, 0.1, 0.0]), (len(x), 1))

@@ -90,7 +90,7 @@ class XSPH(NonPressureForce):
 @ti.data_oriented
 class VorticityConfinement(NonPressureForce):
     """Vorticity confinement (Fedkiw et al. 2001; Macklin & Müller 2013 Eq. 15-16): ω_i =
-    Σ_j (m_j/ρ_j) (v_j - v_i) × ∇_i W_ij, f_i = ε (N × ω_i), N = η/|η|, η = ∇|ω|. η uses the
+    Σ_j (m_j/ρ_j) ∇_i W_ij × (v_j - v_i) = ∇ × v (Eq. 15's v_ij × ∇_{p_j} W_ij), f_i = ε (N × ω_i), N = η/|η|, η = ∇|ω|. η uses the
     neighbours' |ω| of the previous substep (``solver.wabs``), which saves a second walk
     (benchmarks/NOTES.md); ω goes to ``solver.omega`` for the next one."""
 
@@ -101,7 +101,7 @@ class VorticityConfinement(NonPressureForce):
     @ti.func
     def pair(self, i, pr: ti.template(), ret: ti.template()):
         vol = pr.mj / self.s.rho[pr.j]
-        ret.vort_w += vol * pr.vij.cross(pr.gw)
+        ret.vort_w += vol * pr.gw.cross(pr.vij)      # ∇_i W × v_ij: the curl (docs/decisions/vorticity-sign.md)
         ret.vort_eta += vol * (self.s.wabs[pr.j] - self.s.wabs[i]) * pr.gw
 
     @ti.func
