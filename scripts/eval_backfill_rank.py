@@ -36,8 +36,7 @@ def backfill(out: Path, scene: str, n_star: int, seed: int, force: bool) -> dict
     W, H = cfg.width, cfg.height
     sim = Simulation(scene, n_star=n_star, method="hires", seed=seed, arch=cfg.arch, gaze=cfg.gaze,
                      view_size=(W, H), temporal=cfg.temporal)
-    ck = np.load(d / "checkpoint.npz")
-    sim.load_state({k: ck[k] for k in ("x", "v", "level")}, float(ck["time"]), int(ck["frame"]), convert=False)
+    sim.load_state(d / "checkpoint.npz", convert=False)   # a State file, or an older x, v, level checkpoint
     for _ in range(cfg.compare_after):
         sim.step()
     shaded = renderer_for(sim.scene, "shaded", False, W, H, sim.cfg.n_levels)

@@ -60,18 +60,18 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
 
     r = sub.add_parser("run", help="simulate a scene and write a run directory")
-    r.add_argument("--scene", default="single-dam", help="shipped scene name or path to a scene .toml")
+    r.add_argument("--scene", default=None, help="shipped scene name or path to a scene .toml (default single-dam)")
     r.add_argument("--n-star", type=_positive_int("--n-star", 8, 50_000_000), default=None,
                    help="baseline count n*: coarsest-level particles of the reference volume")
     r.add_argument("--frames", type=_positive_int("--frames", 1), default=None)
     r.add_argument("--out", default=None,
                    help="output directory (must be empty unless --force); default: a new folder "
                         "runs/SCENE-METHOD-NSTAR-YYYYMMDD-HHMMSS, printed")
-    r.add_argument("--method", default="hires", help="lores | hires | fovfluid | vip | vip-tsp")
+    r.add_argument("--method", default=None, help="lores | hires (default) | fovfluid | vip | vip-tsp")
     r.add_argument("--gaze", default=None,
                    help="gaze source: center (default) | fixed:x,y,z | path:FILE (TOML/JSON) | trace:FILE (CSV); "
                         "read by fovfluid, vip and vip-tsp, checked whatever the method")
-    r.add_argument("--seed", type=_positive_int("--seed", 0), default=0)
+    r.add_argument("--seed", type=_positive_int("--seed", 0), default=None, help="(default 0)")
     r.add_argument("--arch", default="cpu", choices=ARCHES, metavar="{" + ",".join(ARCHES) + "}")
     r.add_argument("--save-every", type=_positive_int("--save-every", 1), default=10,
                    help="write a particle snapshot every K frames (and the last frame)")
@@ -85,6 +85,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="frame clock feeding the PTPE tau (Eq. 11): model (deterministic cost model, default) or wall")
     r.add_argument("--temporal", default=None, metavar="FILE",
                    help="TOML with temporal settings ([temporal] table or top-level keys), e.g. a `study fit` result")
+    r.add_argument("--state-every", type=_positive_int("--state-every", 1), default=None, metavar="K",
+                   help="also write the whole state every K frames and at the last one (DIR/state/frame_NNNNN.npz), "
+                        "to continue with --resume")
+    r.add_argument("--resume", default=None, metavar="STATE",
+                   help="continue from a state file (--state-every) for --frames more frames: its scene, method, n*, "
+                        "seed and settings, so the frames are the bits of the run that never stopped")
     r.add_argument("--force", action="store_true", help="write into a non-empty output directory")
     r.add_argument("--threads", type=_positive_int("--threads", 1, 1024), default=None, help="CPU threads")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -203,7 +209,16 @@ def _run(args) -> int:
     from .scenes import load_scene
 
     # ---- validate everything before anything is written
-    scene = load_scene(args.scene)
+    resume = _resume_state(args)
+    if resume is not None:
+        from .scenes import scene_from_dict
+        c = resume.config
+        scene = scene_from_dict(c["scene"], "state.config.scene")
+        args.method, args.seed = c["method"], int(c["seed"])
+    else:
+        args.method = args.method or "hires"
+        args.seed = 0 if args.seed is None else args.seed
+        scene = load_scene(args.scene or "single-dam")
     method = get_method(args.method)
     if "saliency" in args.view and method.policy != "vip":
         raise ConfigError("--view: 'saliency' needs --method vip (the other methods compute no saliency)")
@@ -232,9 +247,9 @@ def _run(args) -> int:
         temporal["clock"] = args.clock
     from .temporal import TemporalConfig
     TemporalConfig.from_dict({**scene.temporal, **temporal})
-    n_star = args.n_star or scene.defaults.n_star
+    n_star = int(resume.config["n_star"]) if resume else (args.n_star or scene.defaults.n_star)
     frames = args.frames or scene.defaults.frames
-    gaze_info = _check_gaze(args.gaze, scene, method)
+    gaze_info = _check_gaze(resume.config.get("gaze") if resume else args.gaze, scene, method)
     claimed = None
     if args.out is None:        # every argument checked: name a fresh folder and claim it
         claimed = args.out = fresh_run_dir(Path("runs"), scene.name, method.name, n_star)
@@ -246,9 +261,12 @@ def _run(args) -> int:
         backend.init(args.arch, threads=args.threads)
         from .simulation import Simulation
 
-        sim = Simulation(scene, n_star=n_star, method=args.method, seed=args.seed, arch=args.arch, solver=overrides,
-                         gaze=gaze_info["spec"], view_size=(args.width, args.height), temporal=temporal,
-                         adaptivity=adapt_set or None)
+        if resume is not None:
+            sim = Simulation.from_state(resume, arch=args.arch)
+        else:
+            sim = Simulation(scene, n_star=n_star, method=args.method, seed=args.seed, arch=args.arch,
+                             solver=overrides, gaze=gaze_info["spec"], view_size=(args.width, args.height),
+                             temporal=temporal, adaptivity=adapt_set or None)
     except BaseException:
         if claimed is not None and not any(claimed.iterdir()):
             claimed.rmdir()     # refused before anything was written: leave no empty folder behind
@@ -261,7 +279,9 @@ def _run(args) -> int:
         render = _FrameRenderer(scene, args, writer.out, sim.cfg.n_levels)
     manifest = {"command": "vipfluid " + " ".join(sys.argv[1:]) if sys.argv else "", "frames": frames,
                 "save_every": args.save_every, "export": args.export, "config": sim.describe(), "gaze": gaze_info,
-                "render": render.describe() if render else None}
+                "render": render.describe() if render else None, "state_every": args.state_every,
+                "resumed_from": ({"path": str(Path(args.resume).resolve()), "frame": resume.frame, "time": resume.time}
+                                 if resume else None)}
     writer.begin(manifest)
     stats = []
     status, error, rc = "complete", None, 0
@@ -276,7 +296,7 @@ def _run(args) -> int:
             from .io.mesh import MeshWriter
             mesh_writer = MeshWriter(writer.out)
             mesh_writer.write(0, 0.0, sim.state())
-        writer.snapshot(0, 0.0, sim.state())
+        writer.snapshot(sim.frame, sim.time, sim.state())
         for f in range(frames):
             s = sim.step()
             stats.append(s)
@@ -289,6 +309,8 @@ def _run(args) -> int:
                 writer.snapshot(s.frame, s.sim_time, sim.state())
                 if mesh_writer:
                     mesh_writer.write(s.frame, s.sim_time, sim.state())
+            if args.state_every and (s.frame % args.state_every == 0 or f == frames - 1):
+                sim.get_state().save(writer.out / "state" / f"frame_{s.frame:05d}.npz")
             if bar:
                 bar.set_postfix(n=s.particles, ms=f"{s.wall_ms:.0f}", err=f"{s.density_error:.4f}", refresh=False)
                 bar.update(1)
@@ -310,6 +332,24 @@ def _run(args) -> int:
     if status == "complete":
         _print_summary(summary, args.out)
     return rc
+
+
+def _resume_state(args):
+    """``--resume``'s state (None without it), checked: complete, with its configuration, and no
+    option that would choose another scene, method, n* or setting beside it."""
+    if args.resume is None:
+        return None
+    given = [o for o, v in (("--scene", args.scene), ("--method", args.method), ("--n-star", args.n_star),
+                            ("--seed", args.seed), ("--gaze", args.gaze), ("--set", args.set),
+                            ("--temporal", args.temporal), ("--clock", args.clock)) if v not in (None, [])]
+    if given:
+        raise ConfigError(f"--resume: the state's own configuration is used; drop {', '.join(given)}")
+    from .state import State
+    st = State.load(args.resume)
+    if not st.complete or st.config is None:
+        raise ConfigError(f"--resume: {args.resume} is a partial state (x, v, level only); expected a file "
+                          "written with --state-every")
+    return st
 
 
 def fresh_run_dir(root: Path, scene: str, method: str, n_star: int, now: float | None = None) -> Path:

@@ -204,7 +204,7 @@ class Simulation:
             # between two evaluations each particle keeps its saliency (children inherit it,
             # a merge averages it, an emitted particle starts at 0 until the next evaluation)
             from .solver.particles import COPY, MASS
-            self.particles.fields.add("s", self.saliency.s, "saliency", split=COPY, merge=MASS, emit=0)
+            self.particles.fields.add("s", self.saliency.s, "saliency", split=COPY, merge=MASS, emit=0, reset=0)
         self._last_eval = None        # frame of the last saliency evaluation
         self._target = ti.field(ti.i32, self.capacity)
         if self.method.temporal:
@@ -380,8 +380,11 @@ class Simulation:
                           int(ad.get("splits", 0)), int(ad.get("merges", 0)), adapt_ms, self.temporal_cfg.clock,
                           clock_ms, tau, tp["beta"], tp["active_fraction"])
 
-    def load_state(self, state: dict, time: float = 0.0, frame: int = 0, convert: bool = True) -> dict:
-        """Replace the particles with ``state`` (x, v, level as from :meth:`state`) at ``time``.
+    def load_state(self, state, time: float | None = None, frame: int | None = None, convert: bool = True) -> dict:
+        """Replace the particles with ``state`` (x, v, level as from :meth:`state`, or a
+        :class:`~vipfluid.state.State` of any method, or its file) at ``time`` (default: the
+        State's, else 0). Only x, v and level are read: every other registered field takes its
+        reset rule (docs/decisions/field-registry.md); :meth:`set_state` restores a whole state.
 
         With ``convert`` the set becomes this method's (§5.2.1's checkpoint conversion,
         adaptivity/convert.py): a fixed-level method merges it towards its level, an adaptive one
@@ -392,6 +395,14 @@ class Simulation:
         next layer leaves one layer spacing after the last one in the nozzle. Returns
         {"particles", "unconverted"} (particles finer than asked: no partner within reach)."""
         from .adaptivity.convert import coarsen
+        from .state import State
+        if isinstance(state, (str, Path)):
+            state = State.load(state)
+        if isinstance(state, State):
+            time = state.time if time is None else time
+            frame = state.frame if frame is None else frame
+            state = state.particles()
+        time, frame = (0.0 if time is None else time), (0 if frame is None else frame)
         x, v, level = (np.asarray(state[k]) for k in ("x", "v", "level"))
         N = self.cfg.n_levels
         lo, hi = self.method.level_range(N)
@@ -423,12 +434,9 @@ class Simulation:
         a negative δ would make it resist compression from its deficit on (a stiffer surface).
         ``made`` is in coarsen's order, which the relaxation's sort changed: it follows the pids
         (docs/decisions/eval-conversion.md)."""
-        import taichi as ti
         from .adaptivity.config import AdaptivityConfig
         cap = self.capacity
-        if getattr(self, "_conversion_fields", None) is None:    # once per Simulation, not per load
-            self._conversion_fields = (ti.field(ti.f32, cap), ti.field(ti.i32, cap))
-        ref, since = self._conversion_fields
+        ref, since = self._conversion_blend_fields()
         self.solver.measure_density()                          # ρ at x, in the particles' present order
         n = self.particles.n
         made = np.asarray(made, bool)[self.particles.pid.to_numpy()[:n]]   # pid = index in coarsen's output
@@ -440,6 +448,13 @@ class Simulation:
         since.from_numpy(s)
         boost = self.adapt.cfg.blend_xsph if self.adapt else AdaptivityConfig().blend_xsph
         self.solver.defer_blend(ref, since, boost)
+
+    def _conversion_blend_fields(self):
+        """The (ref, since) fields of a conversion's blend: once per Simulation, not per load."""
+        import taichi as ti
+        if getattr(self, "_conversion_fields", None) is None:
+            self._conversion_fields = (ti.field(ti.f32, self.capacity), ti.field(ti.i32, self.capacity))
+        return self._conversion_fields
 
     def _sync_emitters(self) -> None:
         """Each emitter's phase from the particles: ``travel`` is how far the layer nearest the
@@ -462,8 +477,9 @@ class Simulation:
         if len(x) > self.capacity:
             raise ConfigError(f"state: {len(x)} particles exceed this simulation's capacity {self.capacity}")
         self.particles.set(x, v, level, self.table)
+        self.particles.fields.reset()                         # every field's reset rule (its registry entry)
         self.solver.set_active(None)
-        self.solver.clear_particle_state()                    # the previous particles' |ω|, δ, boost
+        self.solver.clear_particle_state()                    # and the solver's host side: a pending blend, the lists
         present = sorted(set(np.asarray(level).tolist())) or [0]
         coarsest = max(present[-1], self.method.level_range(self.cfg.n_levels)[0])   # the grid's allocated cells
         self.solver.set_level_range(present[0], coarsest)
@@ -532,6 +548,90 @@ class Simulation:
         then every other per-particle field registered with ``snapshot=True``
         (``particles.fields``, docs/decisions/field-registry.md)."""
         return self.particles.numpy()
+
+    def get_state(self):
+        """The whole state now (:class:`vipfluid.state.State`): every registered per-particle
+        field marked ``saved`` (live rows), each component's host state and the Taichi data
+        that carries over a frame. :meth:`set_state` on a simulation of the same configuration
+        (or :meth:`from_state`) gives the bits of the run that never stopped."""
+        from .state import State
+        p = self.particles
+        n = p.n
+        arrays: dict = {}
+        host = {
+            "simulation": {"frame": self.frame, "time": self.time, "emitted_total": self.emitted_total,
+                           "removed_total": self.removed_total, "capacity_warned": self._capacity_warned,
+                           "initial_mass": self.initial_mass, "rng": self.rng.bit_generator.state,
+                           "last_eval": getattr(self, "_last_eval", None),
+                           "last_targets": dict(getattr(self, "last_targets", {}) or {})},
+            "particles": p.state_dict(),
+            "solver": self.solver.state_dict(arrays),
+            "clock": {"fps": list(self.clock.window._fps)},
+            "emitters": [e.state_dict() for e in self.emitters],
+        }
+        if self.method.adaptive:
+            host["adaptivity"] = self.adapt.state_dict()
+            host["saliency"] = self.saliency.state_dict()
+        if self.tsp is not None:
+            host["temporal"] = self.tsp.state_dict(arrays)
+        fields = {e.name: e.field.to_numpy()[:n] for e in p.fields if e.saved}
+        return State(fields, host, arrays, self.describe())
+
+    def set_state(self, state) -> None:
+        """Put ``state`` (a :class:`~vipfluid.state.State` or a path to its file) back. It must
+        come from a simulation of this method, scene, n* and capacity with the same registered
+        fields; a partial state (an old eval checkpoint) is refused: :meth:`load_state` converts
+        one."""
+        from .state import State
+        if not isinstance(state, State):
+            state = State.load(state)
+        if not state.complete:
+            raise ConfigError("state: a partial state (x, v, level only): use load_state to convert it")
+        cfg = state.config or {}
+        for k, mine in (("method", self.method.name), ("n_star", self.n_star), ("capacity", self.capacity)):
+            if k in cfg and cfg[k] != mine:
+                raise ConfigError(f"state: {k} {cfg[k]!r} does not match this simulation's {mine!r}")
+        want = [e.name for e in self.particles.fields if e.saved]
+        missing = [k for k in want if k not in state.fields]
+        if missing:
+            raise ConfigError(f"state: missing per-particle field {missing[0]!r} (saved by this simulation)")
+        h = state.host
+        self.particles.load_state_dict(h["particles"], state.fields)
+        sim = h["simulation"]
+        self.frame, self.time = int(sim["frame"]), float(sim["time"])
+        self.emitted_total, self.removed_total = int(sim["emitted_total"]), int(sim["removed_total"])
+        self._capacity_warned, self.initial_mass = bool(sim["capacity_warned"]), float(sim["initial_mass"])
+        self.rng.bit_generator.state = sim["rng"]
+        self.last_targets = dict(sim.get("last_targets") or {})
+        self.clock.window.reset()
+        for f in h["clock"]["fps"]:
+            self.clock.window._fps.append(f)
+        if len(h["emitters"]) != len(self.emitters):
+            raise ConfigError(f"state: {len(h['emitters'])} emitters, this scene has {len(self.emitters)}")
+        for e, d in zip(self.emitters, h["emitters"], strict=True):
+            e.load_state_dict(d)
+        if h["solver"].get("pending_blend") is not None:
+            self._conversion_blend_fields()
+        self.solver.load_state_dict(h["solver"], state.arrays, getattr(self, "_conversion_fields", None))
+        if self.method.adaptive:
+            self._last_eval = sim.get("last_eval")
+            self.adapt.load_state_dict(h["adaptivity"])
+            self.saliency.load_state_dict(h["saliency"])
+        if self.tsp is not None:
+            self.tsp.load_state_dict(h["temporal"], state.arrays)
+
+    @classmethod
+    def from_state(cls, state, arch: str | None = None) -> Simulation:
+        """The simulation a state (or its file) was saved from, at that state: its recorded
+        configuration (:meth:`from_config`), then :meth:`set_state`."""
+        from .state import State
+        if not isinstance(state, State):
+            state = State.load(state)
+        if state.config is None:
+            raise ConfigError("state: no configuration recorded (expected a state file from get_state)")
+        sim = cls.from_config(state.config, arch=arch)
+        sim.set_state(state)
+        return sim
 
     def outside_domain(self) -> int:
         return int(self.boundary.outside(self.state()["x"], tol=1e-5).sum())

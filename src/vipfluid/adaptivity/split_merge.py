@@ -148,10 +148,13 @@ class Adaptivity:
         # emitted particle's slot is left as it is (the pid check gives its pid fresh history;
         # carry and ref are written for the current particles before each update)
         reg = particles.fields
+        # (reset: no history, HISTORY_FRESH; carry and ref are rewritten before they are read)
+        fresh = {**HISTORY_FRESH, "hist_pid": -1}
         for name, split, merge in (("since_split", 0, MIN), ("hist_pid", COMPUTED, KEEP), ("carry", COPY, MAX),
                                    ("since_change", 0, 0), ("persist", 0, 0), ("last_dir", -1, 1),
                                    ("ref", COPY, MASS)):
-            reg.add(name, getattr(self, name), "adaptivity", split=split, merge=merge, emit=IGNORE)
+            reg.add(name, getattr(self, name), "adaptivity", split=split, merge=merge, emit=IGNORE,
+                    reset=fresh.get(name, IGNORE))
         reg.on_permute.append(self._permuted)
 
     def follow(self, field, name: str | None = None) -> None:
@@ -189,11 +192,18 @@ class Adaptivity:
         # the history of the first n slots is valid (it moved with the particles)
         self._n_known = max(self._n_known, int(n))
 
+    def state_dict(self) -> dict:
+        """The host side of the stage (its per-particle history is in the registry)."""
+        return {"frame": self.frame, "n_known": self._n_known, "warned_capacity": self._warned_capacity,
+                "warned_remap": self._warned_remap}
+
+    def load_state_dict(self, d: dict) -> None:
+        self.frame, self._n_known = int(d["frame"]), int(d["n_known"])
+        self._warned_capacity, self._warned_remap = bool(d["warned_capacity"]), bool(d["warned_remap"])
+
     def reset_history(self) -> None:
         """Forget all split history (e.g. after ``Particles.set`` replaced the particles)."""
-        for name, fresh in HISTORY_FRESH.items():
-            getattr(self, name).fill(fresh)
-        self.hist_pid.fill(-1)
+        self.p.fields.reset(owner="adaptivity")   # each field's reset rule: HISTORY_FRESH, hist_pid -1
         self._n_known = 0
 
     def update(self, target_level, n: int | None = None, neighbors=None) -> dict:

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..state import State
 from .config import EvalConfig
 
 
@@ -104,8 +105,7 @@ def run(spec: dict) -> dict:
     W, H = cfg.width, cfg.height
     capacity = None
     if not is_ref:
-        ck = np.load(ref_dir / "checkpoint.npz")
-        capacity = int(len(ck["x"]) * 1.25) + 1024
+        capacity = int(State.load(ref_dir / "checkpoint.npz").n * 1.25) + 1024
     sim = Simulation(scene, n_star=n_star, method=method, seed=seed, arch=cfg.arch, gaze=cfg.gaze,
                      view_size=(W, H), temporal=cfg.temporal, capacity=capacity,
                      adaptivity=spec.get("adaptivity") if not is_ref else None,
@@ -141,7 +141,7 @@ def run(spec: dict) -> dict:
                 write_png(out / f"saliency_{k:05d}.png", scalar_r.render(s["x"], s["r"], scalar=s["s"]))
             write_png(out / f"level_{k:05d}.png", _render(level_r, state))
         if is_ref and k == cfg.checkpoint_frame:
-            np.savez(out / "checkpoint.npz", time=sim.time, frame=sim.frame, **{key: state[key] for key in ("x", "v", "level")})
+            sim.get_state().save(out / "checkpoint.npz")        # HiRes's whole state (vipfluid/state.py)
         if is_ref and k == cfg.compare_frame:
             gs = gaze.sample(sim.time, cam)
             sal = reference_saliency(sim, W, H, gs)
@@ -197,12 +197,12 @@ def compare(spec: dict, cfg: EvalConfig, is_ref: bool) -> dict:
     if is_ref:
         img = ref_img                     # HiRes against itself: the metric's sanity check (capped)
     else:
-        ck = np.load(ref_dir / "checkpoint.npz")
+        ck = State.load(ref_dir / "checkpoint.npz")       # or an older x, v, level checkpoint
         sim = Simulation(scene, n_star=n_star, method=method, seed=seed, arch=cfg.arch, gaze=cfg.gaze,
-                         view_size=(W, H), temporal=cfg.temporal, capacity=int(len(ck["x"]) * 1.25) + 1024,
+                         view_size=(W, H), temporal=cfg.temporal, capacity=int(ck.n * 1.25) + 1024,
                          adaptivity=spec.get("adaptivity"), saliency=spec.get("saliency"))
         saliency_cfg = sim.saliency.cfg.model_dump(mode="json") if sim.method.policy == "vip" else None
-        conversion = sim.load_state({k: ck[k] for k in ("x", "v", "level")}, float(ck["time"]), int(ck["frame"]))
+        conversion = sim.load_state(ck)
         for _ in range(cfg.compare_after):
             compare_rows.append(sim.step().row())     # the frames after the conversion, for diagnosis
         shaded = renderer_for(sim.scene, "shaded", False, W, H, sim.cfg.n_levels)

@@ -4,7 +4,8 @@ Layout::
 
     DIR/manifest.json            resolved config, versions, machine, seed, status, summary
     DIR/frames.csv               one row per frame (streamed; every row complete)
-    DIR/particles/frame_NNNNN.npz  x (n,3), v (n,3), m (n), r (n), level (n), pid (n)
+    DIR/particles/frame_NNNNN.npz  x (n,3), v (n,3), m, r, h, level, pid (n), the registry's snapshot fields
+    DIR/state/frame_NNNNN.npz      with --state-every: the whole state (vipfluid/state.py), for --resume
     DIR/vtk/frame_NNNNN.vtu + DIR/vtk/particles.pvd   with --export vtk (ParaView)
 
 Every file but the streamed CSV is written to a temporary name and renamed into place, so an
@@ -15,19 +16,18 @@ traceback) or ``interrupted`` (Ctrl-C); a failed or interrupted run keeps everyt
 from __future__ import annotations
 
 import csv
-import json
 import os
 import platform
 import socket
 import subprocess
 import sys
-import tempfile
 from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
 
 from ..config import ConfigError
+from .atomic import _atomic, _jsonable, write_atomic, write_json_atomic  # noqa: F401 (re-exported)
 
 # frames.csv: one column per FrameStats field (the one definition, vipfluid/simulation.py), in its
 # order, then the columns `vipfluid run` adds beside the simulation's own
@@ -45,44 +45,6 @@ def frame_columns() -> list[str]:
 
 
 RUN_STATUSES = ("running", "complete", "failed", "interrupted")
-
-
-def write_atomic(path: Path, write) -> None:
-    """Write a file under a temporary name beside ``path`` and rename it into place, so a reader
-    never sees half of it; ``write(tmp)`` writes the temporary file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix="." + path.name + ".", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-_atomic = write_atomic   # the old private name (io/mesh.py)
-
-
-def write_json_atomic(path: Path, data) -> None:
-    def w(tmp):
-        with open(tmp, "w") as f:
-            json.dump(data, f, indent=2, default=_jsonable)
-            f.write("\n")
-    write_atomic(Path(path), w)
-
-
-def _jsonable(o):
-    if isinstance(o, (np.integer,)):
-        return int(o)
-    if isinstance(o, (np.floating,)):
-        return float(o)
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
-    return str(o)
 
 
 def machine_info() -> dict:
@@ -169,7 +131,9 @@ class RunWriter:
         self._csv_file.flush()
 
     def snapshot(self, frame: int, sim_time: float, state: dict) -> None:
-        keep = {k: state[k] for k in ("x", "v", "m", "r", "level", "pid") if k in state}
+        """The particles of ``state`` (``Simulation.state()``: every field the registry marks
+        ``snapshot``, x, v, m, r, h, level, pid first) as DIR/particles/frame_NNNNN.npz."""
+        keep = dict(state)
         path = self.out / "particles" / f"frame_{frame:05d}.npz"
 
         def w(tmp):

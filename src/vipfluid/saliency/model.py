@@ -85,6 +85,17 @@ class SaliencyModel:
         (cells grow only by reallocation, which recompiles the grid kernels once)."""
         self.grid.set_cell_size(self._grid_support(int(hi)))
 
+    def state_dict(self) -> dict:
+        """The running normalisation, the last statistics and the f_T grid's cells."""
+        return {"scale": self.scale, "term_scales": dict(self.term_scales), "last_stats": dict(self.last_stats),
+                "grid_support": self.grid.support}
+
+    def load_state_dict(self, d: dict) -> None:
+        self.scale = d["scale"]
+        self.term_scales = dict(d["term_scales"])
+        self.last_stats = dict(d["last_stats"])
+        self.grid.set_cell_size(d["grid_support"])
+
     def reset(self) -> None:
         """Forget the running normalisation scales (e.g. at a scene cut)."""
         self.scale = None

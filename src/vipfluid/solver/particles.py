@@ -71,6 +71,7 @@ KEEP = "keep"           # merge: the merged particle keeps the value of the pair
 IGNORE = "ignore"       # the event leaves the slot as it is (rewritten before it is next read)
 
 _SPLIT_RULES = (COMPUTED, COPY, IGNORE)
+_RESET_RULES = (COMPUTED, IGNORE)      # reset: the particles were replaced (Simulation.load_state)
 _MERGE_RULES = (COMPUTED, MASS, MAX, MIN, KEEP, IGNORE)
 _EMIT_RULES = (COMPUTED, IGNORE)
 
@@ -97,17 +98,19 @@ class ParticleField:
     split: object           # COMPUTED | COPY | IGNORE | a value
     merge: object           # COMPUTED | MASS | MAX | MIN | KEEP | IGNORE | a value
     emit: object            # COMPUTED | IGNORE | a value
-    snapshot: bool          # in ``Particles.numpy()`` (``Simulation.state()``)
+    snapshot: bool          # in ``Particles.numpy()`` (``Simulation.state()``, the run's particle files)
     scratch: object         # the one permutation scratch copy of this field (sort, compaction, reorder)
+    saved: bool = True      # in the full state (``Simulation.get_state``, vipfluid/state.py)
+    reset: object = IGNORE  # COMPUTED | IGNORE | a value: what replacing the particles does to it
 
     def describe(self) -> dict:
         return {"name": self.name, "owner": self.owner, "split": self.split, "merge": self.merge,
-                "emit": self.emit, "snapshot": self.snapshot}
+                "emit": self.emit, "snapshot": self.snapshot, "saved": self.saved, "reset": self.reset}
 
 
 class FieldRegistry:
     """Every per-particle field of one particle store, with what sort, split, merge, compaction,
-    emission and the snapshot do to it (docs/decisions/field-registry.md).
+    emission, the snapshot, the saved state and a reset do to it (docs/decisions/field-registry.md).
 
     Kernels walk the lists below with ``ti.static``, so the list is fixed once the first of them
     is compiled (:meth:`freeze`); register fields before the first step. Scratch (values that are
@@ -123,10 +126,13 @@ class FieldRegistry:
 
     # ------------------------------------------------------------------ registration
     def add(self, name: str, field, owner: str = "user", *, split=COPY, merge=None, emit=IGNORE,
-            snapshot: bool = False) -> ParticleField:
+            snapshot: bool = False, saved: bool = True, reset=IGNORE) -> ParticleField:
         """Register ``field`` (capacity-long). Defaults: children copy it, a merge takes the
         mass-weighted mean (float fields) or the owner slot's value (integer fields), an emitted
-        particle's slot is left as it is, not in the snapshot."""
+        particle's slot is left as it is, not in the snapshot, in the saved state (``saved``:
+        False for a field every step rewrites before reading it), left as it is when the
+        particles are replaced (``reset``: a value to set it to, or "computed": its owner's
+        reset writes it)."""
         if self._frozen_by is not None:
             raise RuntimeError(f"per-particle field {name!r}: the fields are fixed, the {self._frozen_by} kernels are "
                                "compiled with the list; register fields before the first step")
@@ -142,9 +148,11 @@ class FieldRegistry:
         self._check(name, "split", split, _SPLIT_RULES)
         self._check(name, "merge", merge, _MERGE_RULES)
         self._check(name, "emit", emit, _EMIT_RULES)
+        self._check(name, "reset", reset, _RESET_RULES)
         if merge == MASS and not floating:
             raise ValueError(f"per-particle field {name!r}: merge='mass' needs a float field, got {field.dtype}")
-        e = ParticleField(name, field, owner, split, merge, emit, bool(snapshot), _scratch_like(field, self.capacity))
+        e = ParticleField(name, field, owner, split, merge, emit, bool(snapshot), _scratch_like(field, self.capacity),
+                          bool(saved), reset)
         self._entries.append(e)
         return e
 
@@ -156,22 +164,23 @@ class FieldRegistry:
         return f
 
     def set_rules(self, field, **rules) -> ParticleField:
-        """Change the split / merge / emit / snapshot rules of a registered field (before the first step)."""
+        """Change the split / merge / emit / snapshot / saved / reset rules of a registered field
+        (split, merge and emit before the first step)."""
         e = self.entry(field)
         if e is None:
             raise KeyError("set_rules: the field is not registered")
-        if self._frozen_by is not None:
+        if self._frozen_by is not None and set(rules) & {"split", "merge", "emit"}:
             raise RuntimeError(f"per-particle field {e.name!r}: the fields are fixed, the {self._frozen_by} kernels "
                                "are compiled with the list; change the rules before the first step")
         for k, v in rules.items():
-            if k not in ("split", "merge", "emit", "snapshot"):
+            if k not in ("split", "merge", "emit", "snapshot", "saved", "reset"):
                 raise TypeError(f"set_rules: unknown rule {k!r}")
-            allowed = {"split": _SPLIT_RULES, "merge": _MERGE_RULES, "emit": _EMIT_RULES}.get(k)
+            allowed = {"split": _SPLIT_RULES, "merge": _MERGE_RULES, "emit": _EMIT_RULES, "reset": _RESET_RULES}.get(k)
             if allowed is not None:
                 self._check(e.name, k, v, allowed)
             if k == "merge" and v == MASS and e.field.dtype not in (ti.f32, ti.f64):
                 raise ValueError(f"per-particle field {e.name!r}: merge='mass' needs a float field")
-            setattr(e, k, bool(v) if k == "snapshot" else v)
+            setattr(e, k, bool(v) if k in ("snapshot", "saved") else v)
         return e
 
     @staticmethod
@@ -187,6 +196,14 @@ class FieldRegistry:
     @property
     def frozen(self) -> bool:
         return self._frozen_by is not None
+
+    def reset(self, owner: str | None = None) -> None:
+        """The particles were replaced: every field (of ``owner``, or all) whose reset rule is
+        a value is set to it in every slot; "computed" and "ignore" fields are left to their
+        owners."""
+        for e in self._entries:
+            if (owner is None or e.owner == owner) and _is_value(e.reset):
+                e.field.fill(e.reset)
 
     def permuted(self, n: int) -> None:
         """Tell the owners' host bookkeeping that every field was permuted over the first ``n`` slots."""
@@ -277,7 +294,7 @@ class Particles:
         # written by split, merge and emission themselves; a merged particle keeps its owner's pid
         for name in ("x", "v", "m", "r", "h", "level", "pid"):
             self.fields.add(name, getattr(self, name), "particles", split=COMPUTED,
-                            merge=KEEP if name == "pid" else COMPUTED, emit=COMPUTED, snapshot=True)
+                            merge=KEEP if name == "pid" else COMPUTED, emit=COMPUTED, snapshot=True, reset=COMPUTED)
 
     # ------------------------------------------------------------------ the live count
     def _bump(self, *_):
@@ -332,8 +349,53 @@ class Particles:
         self.next_pid = n
         self._bump()
 
+    def state_dict(self) -> dict:
+        """The host side of the store (vipfluid/state.py): the live count, the next pid, the epoch."""
+        return {"n": self._n, "next_pid": self.next_pid, "epoch": self.epoch}
+
+    def load_state_dict(self, d: dict, fields: dict[str, np.ndarray]) -> None:
+        """Every saved registered field from ``fields`` (live rows; the other slots zero), then
+        the host side. A saved field missing from ``fields`` is refused by name."""
+        n = int(d["n"])
+        if n > self.capacity:
+            raise ValueError(f"state: {n} particles exceed the capacity {self.capacity}")
+        for e in self.fields:
+            if not e.saved:
+                continue
+            if e.name not in fields:
+                raise KeyError(e.name)
+            a = np.asarray(fields[e.name])
+            full = np.zeros((self.capacity,) + a.shape[1:], a.dtype)
+            full[:n] = a[:n]
+            e.field.from_numpy(full)
+        self._n, self.next_pid, self.epoch = n, int(d["next_pid"]), int(d["epoch"])
+
     def numpy(self) -> dict[str, np.ndarray]:
         """Copies of the live particles, every field registered with ``snapshot``: x (n,3),
         v (n,3), m, r, h, level, pid (n,), then any other in registration order."""
         n = self._n
         return {e.name: e.field.to_numpy()[:n] for e in self.fields if e.snapshot}
+
+
+def save_fields(arrays: dict, prefix: str, obj, names, rows: int | None = None) -> None:
+    """Copy the Taichi fields ``obj.<name>`` into ``arrays['prefix.name']`` (the first ``rows``
+    rows where given)."""
+    for k in names:
+        f = getattr(obj, k)
+        if f is None:
+            continue
+        a = f.to_numpy()
+        arrays[f"{prefix}.{k}"] = a[:rows] if rows is not None else a
+
+
+def load_fields(arrays: dict, prefix: str, obj, names) -> None:
+    """The inverse of :func:`save_fields`: rows beyond the saved ones are zero."""
+    for k in names:
+        f = getattr(obj, k)
+        key = f"{prefix}.{k}"
+        if f is None or key not in arrays:
+            continue
+        a = np.asarray(arrays[key])
+        full = np.zeros_like(f.to_numpy())
+        full[tuple(slice(0, s) for s in a.shape)] = a
+        f.from_numpy(full)

@@ -51,6 +51,11 @@ MAX_DISC = 8192
 # Alg. 3 l. 15: a grid cell's velocity counts fully for an unsolved particle once the cell holds this
 # many of its level's particle masses of solved particles (temporal/grids.py sample_confident)
 PASSIVE_MIN_SAMPLES = 4.0
+# The reactions unsolved particles take from their solved neighbours (vip-tsp) are summed on the
+# CPU as 64-bit fixed point, units of 2^-36 m (or m/s): integer sums do not depend on the order
+# the threads add them in, float atomics do, so a run's bits would (tests/test_state.py). The
+# range, 1.3e8, is far beyond any finite step; the resolution 1.5e-11. Other backends add floats.
+REACT_SCALE = float(2 ** 36)
 
 
 @dataclass
@@ -100,6 +105,8 @@ class PBFSolver:
         c = particles.capacity
         self.xp = ti.Vector.field(3, ti.f32, c)     # predicted position x*
         self.dx = ti.Vector.field(3, ti.f32, c)
+        self._fixed_react = ti.lang.impl.current_cfg().arch in (ti.x64, ti.arm64)
+        self.react = ti.Vector.field(3, ti.i64 if self._fixed_react else ti.f32, c)   # see REACT_SCALE
         self.lam = ti.field(ti.f32, c)
         self.rho = ti.field(ti.f32, c)
         self.err = ti.field(ti.f32, c)
@@ -138,12 +145,14 @@ class PBFSolver:
         # the activation toggle is set each frame before the solve, and events run with every
         # particle solved (measure_density clears it): a child is solved, a merge keeps the owner's
         reg = particles.fields
-        reg.add("xp", self.xp, "solver", split=IGNORE, merge=IGNORE, emit=IGNORE)
-        reg.add("active", self.active, "solver", split=1, merge=KEEP, emit=1)
+        # (x* is not saved in a state: every predict writes it before it is read)
+        reg.add("xp", self.xp, "solver", split=IGNORE, merge=IGNORE, emit=IGNORE, saved=False)
+        reg.add("active", self.active, "solver", split=1, merge=KEEP, emit=1, reset=1)
         # solver state of a particle: children inherit it, a merge takes the mass-weighted
-        # mean, and an emitted particle starts at 0 (its slot may hold a removed particle's)
+        # mean, and an emitted particle starts at 0 (its slot may hold a removed particle's),
+        # as do all particles when they are replaced (clear_particle_state)
         for name in ("rho_off", "wabs", "xsph_boost"):
-            reg.add(name, getattr(self, name), "solver", split=COPY, merge=MASS, emit=0)
+            reg.add(name, getattr(self, name), "solver", split=COPY, merge=MASS, emit=0, reset=0)
         nb = (c + RED_BLOCK - 1) // RED_BLOCK
         self._red_a = ti.field(ti.f32, nb); self._red_b = ti.field(ti.f32, nb)
         # sinks
@@ -350,9 +359,65 @@ class PBFSolver:
     def clear_particle_state(self) -> None:
         """Forget the per-particle solver state (|ω|, δ, the XSPH boost, a pending blend): the
         particles were replaced (Simulation.load_state)."""
-        for f in (self.wabs, self.rho_off, self.xsph_boost):
-            f.fill(0.0)
+        self.p.fields.reset(owner="solver")      # each field's reset rule (|ω|, δ, boost: 0; active: 1)
         self._pending_blend = None
+        self._lists_epoch = None
+
+    # ------------------------------------------------------------------ state (vipfluid/state.py)
+    _GRID_ROWS = ("cell", "order", "n_nbr", "n_raw")      # per particle
+    _GRID_CELLS = ("count", "start", "cursor", "near_wide")
+
+    def state_dict(self, arrays: dict) -> dict:
+        """The solver's host state; into ``arrays`` what carries over a frame: the neighbour
+        lists and cells while the next frame's measure_density reuses them, h^±a of that sort,
+        and a pending blend (after a conversion)."""
+        from .particles import save_fields
+        p, g = self.p, self.grid
+        n = p.n
+        lists = self._lists_epoch is not None and self._lists_epoch == p.epoch
+        d = {"n_inactive": self.n_inactive, "levels_present": list(self.levels_present), "blend_time": self.blend_time,
+             "deferred_blends": self.deferred_blends, "reused_lists": self.reused_lists, "lists": lists,
+             "grid": {"support": g.support, "wide": g.wide}, "pending_blend": None}
+        if lists:
+            save_fields(arrays, "solver.grid", g, self._GRID_ROWS, rows=n)
+            k = int(g.n_nbr.to_numpy()[:n].max()) if n else 0
+            arrays["solver.grid.nbr"] = g.nbr.to_numpy()[:n, :k]
+            save_fields(arrays, "solver.grid", g, self._GRID_CELLS, rows=g.ncells + 1)
+            arrays["solver.grid.overflow"] = np.asarray(g.overflow[None])
+            save_fields(arrays, "solver", self, ("hq", "ihq"), rows=n)
+        if self._pending_blend is not None:
+            ref, since, boost = self._pending_blend
+            arrays["solver.blend.ref"] = ref.to_numpy()[:n]
+            arrays["solver.blend.since"] = since.to_numpy()[:n]
+            d["pending_blend"] = float(boost)
+        return d
+
+    def load_state_dict(self, d: dict, arrays: dict, blend_fields=None) -> None:
+        """The inverse of :meth:`state_dict`, after the particles' fields are restored.
+        ``blend_fields``: (ref, since) fields to hold a pending blend (Simulation's)."""
+        from .particles import load_fields
+        g = self.grid
+        self.n_inactive = int(d["n_inactive"])
+        self.levels_present = tuple(int(v) for v in d["levels_present"])
+        self.blend_time = float(d["blend_time"])
+        self.deferred_blends, self.reused_lists = int(d["deferred_blends"]), int(d["reused_lists"])
+        g.set_cell_size(d["grid"]["support"], wide=d["grid"]["wide"])
+        self._lists_epoch = None
+        if d["lists"]:
+            load_fields(arrays, "solver.grid", g, self._GRID_ROWS + ("nbr",) + self._GRID_CELLS)
+            g.overflow[None] = int(arrays["solver.grid.overflow"])
+            load_fields(arrays, "solver", self, ("hq", "ihq"))
+            self._lists_epoch = self.p.epoch
+        self._pending_blend = None
+        if d.get("pending_blend") is not None:
+            if blend_fields is None:
+                raise ValueError("state: a pending blend needs fields to hold it")
+            ref, since = blend_fields
+            for f, key in ((ref, "solver.blend.ref"), (since, "solver.blend.since")):
+                a = np.zeros_like(f.to_numpy())
+                a[: len(arrays[key])] = arrays[key]
+                f.from_numpy(a)
+            self._pending_blend = (ref, since, float(d["pending_blend"]))
 
     def defer_blend(self, ref, since_change, boost: float) -> None:
         """After an adaptivity event: δ_i from ``ref`` (:meth:`capture_reference`) and the raised
@@ -450,7 +515,24 @@ class PBFSolver:
         if self.active[j] == 0:
             # an unsolved neighbour still takes the reaction of constraint i (Newton's
             # third law: the pair's correction keeps Σ m Δx = 0, docs/decisions/temporal-substeps.md)
-            ti.atomic_add(self.dx[j], react)
+            self._add_reaction(j, react)
+
+    @ti.func
+    def _add_reaction(self, j, r):
+        """Add ``r`` to the reactions unsolved particle j collects (REACT_SCALE)."""
+        if ti.static(self._fixed_react):
+            ti.atomic_add(self.react[j], ti.cast(ti.round(r * REACT_SCALE), ti.i64))
+        else:
+            ti.atomic_add(self.react[j], r)
+
+    @ti.func
+    def _take_reaction(self, i):
+        """The reactions particle i collected, as a float vector; cleared."""
+        r = ti.cast(self.react[i], ti.f32)
+        if ti.static(self._fixed_react):
+            r *= 1.0 / REACT_SCALE
+        self.react[i] = ti.cast(ti.Vector([0, 0, 0]), self.react.dtype)
+        return r
 
     @ti.func
     def _scorr_shape(self, sq, ihs, inv_wdq, h0):
@@ -481,7 +563,7 @@ class PBFSolver:
             if self.active[j] == 0:
                 # an unsolved neighbour takes the reaction (its velocity change, in dx:
                 # _k_passive cleared it, _k_finish adds it; Newton's third law)
-                ti.atomic_add(self.dx[j], (2.0 * ret.mi * ret.dt / ret.rho0) * fp)
+                self._add_reaction(j, (2.0 * ret.mi * ret.dt / ret.rho0) * fp)
         pr = ti.Struct(j=j, d=d, r2=r2, w=wk, gw=gw, mj=mj, vij=self.p.v[j] - ret.vi)
         for f in ti.static(self.forces):
             f.pair(i, pr, ret)
@@ -669,7 +751,8 @@ class PBFSolver:
                 self.rho[i] = rho0
                 self.err[i] = 0.0
                 self.lam[i] = 0.0
-                self.dx[i] = ti.Vector([0.0, 0.0, 0.0])   # collects its solved neighbours' reaction
+                self.dx[i] = ti.Vector([0.0, 0.0, 0.0])   # its solved neighbours' reaction (_k_apply)
+                self.react[i] = ti.cast(ti.Vector([0, 0, 0]), self.react.dtype)
                 continue
             xi = self.xp[i]
             hi = self.p.h[i]
@@ -717,6 +800,8 @@ class PBFSolver:
     @ti.kernel
     def _k_apply(self, n: ti.i32, n_planes: ti.i32, n_boxes: ti.i32):
         for i in range(n):
+            if self.active[i] == 0:
+                self.dx[i] = self._take_reaction(i)
             self.xp[i] = self.b.project(self.xp[i] + self.dx[i], self._wall_eps(i), n_planes, n_boxes)
 
     @ti.kernel
@@ -823,14 +908,14 @@ class PBFSolver:
                 v += corr / dt
                 self.p.v[i] = v
                 self.xp[i] = self.b.project(self.p.x[i] + dt * v, self._wall_eps(i), n_planes, n_boxes)
-                self.dx[i] = ti.Vector([0.0, 0.0, 0.0])   # collects the velocity pass's reactions
+                self.react[i] = ti.cast(ti.Vector([0, 0, 0]), self.react.dtype)   # the velocity pass's reactions
 
     @ti.kernel
     def _k_finish(self, n: ti.i32):
         for i in range(n):
             self.p.v[i] = self.v2[i]
-            if self.active[i] == 0:       # the reactions of the velocity pass (_k_vorticity_xsph)
-                self.p.v[i] += self.dx[i]
+            if self.active[i] == 0:       # the reactions of the velocity pass (_velocity_pass)
+                self.p.v[i] += self._take_reaction(i)
             self.wabs[i] = self.omega[i].norm()
             self.p.x[i] = self.xp[i]
 

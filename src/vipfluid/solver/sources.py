@@ -115,6 +115,16 @@ class EmitterState:
         self.refused = 0
         self.recent: list[tuple[int, int]] = []   # (first pid, count) of the last layers emitted
 
+    _STATE = ("level", "travel", "due", "emitted", "refused")
+
+    def state_dict(self) -> dict:
+        return {**{k: getattr(self, k) for k in self._STATE}, "recent": [list(r) for r in self.recent]}
+
+    def load_state_dict(self, d: dict) -> None:
+        for k in self._STATE:
+            setattr(self, k, d[k])
+        self.recent = [tuple(int(v) for v in r) for r in d["recent"]]
+
     def _allowed(self, level: int) -> int:
         """The coarsest emitting level not coarser than ``level`` (else the finest there is)."""
         finer = [lv for lv in self._discs if lv <= level]

@@ -68,10 +68,26 @@ class TemporalController:
         # toggle itself is cleared before the next frame's events (measure_density solves every
         # particle), so the frame's unsolved particles are marked in a field of their own; it
         # follows sort, split (children stay paused), merge (paused if either was) and compaction
-        self.paused = particles.fields.new("tsp_paused", ti.i32, owner="temporal", split=COPY, merge=MAX, emit=0)
+        self.paused = particles.fields.new("tsp_paused", ti.i32, owner="temporal", split=COPY, merge=MAX, emit=0,
+                                           reset=0)
         self.m_star = float(table.m_star)
         self.frame = 0
         self.last: dict = {"tau": math.inf, "beta": 1.0, "active_fraction": 1.0, "p_mean": 1.0}
+
+    _GRID = ("msum", "psum", "V", "has", "mall", "pall", "Vall", "has_all", "Ek")
+
+    def state_dict(self, arrays: dict) -> dict:
+        """The frame counter (the sampling's seed), the last decision and the coarse grids the
+        next frame's importance and the unsolved particles read (their pause marks are in the
+        registry)."""
+        from ..solver.particles import save_fields
+        save_fields(arrays, "temporal.grid", self.grid, self._GRID)
+        return {"frame": self.frame, "last": dict(self.last)}
+
+    def load_state_dict(self, d: dict, arrays: dict) -> None:
+        from ..solver.particles import load_fields
+        load_fields(arrays, "temporal.grid", self.grid, self._GRID)
+        self.frame, self.last = int(d["frame"]), dict(d["last"])
 
     def carry_saliency(self, s_field, n: int) -> None:
         """s of this frame into the particles' carried scalar (it follows split and merge)."""

@@ -35,6 +35,7 @@ class CoarseGrid:
         self._geo = ti.Vector.field(3, ti.f32, 2)       # lo, 1 / cell
         self._geo.from_numpy(np.stack([self.lo, 1.0 / self.cell]).astype(np.float32))
         self._gx, self._gy, self._gz = self.dims
+        self._serial = ti.lang.impl.current_cfg().arch in (ti.x64, ti.arm64)
 
     @ti.func
     def _cell_of(self, x):
@@ -59,6 +60,9 @@ class CoarseGrid:
             self.mall[c] = 0.0
             self.pall[c] = ti.Vector([0.0, 0.0, 0.0])
             self.Ek[c] = 0.0
+        # the sums in particle order on the CPU: parallel float atomics add in a different order
+        # each run, and the unsolved particles read these sums (a run's bits, tests/test_state.py)
+        ti.loop_config(serialize=self._serial)
         for i in range(n):
             c = self._cell_of(x[i])
             mi = m[i]
