@@ -281,6 +281,7 @@ def test_frames_csv_columns_come_from_framestats(tmp_path):
     assert listed.split(", ") == frame_columns()
 
 
+@pytest.mark.slow
 def test_gaze_trace_with_gaps_is_loaded_and_reported(tmp_path, caplog):
     trace = tmp_path / "blink.csv"
     trace.write_text("t,gx,gy\n0.0,0.5,0.5\n0.01,,\n0.02,nan,nan\n0.03,0.4,0.5\n")

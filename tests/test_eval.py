@@ -13,6 +13,8 @@ from vipfluid.eval import eval_config
 from vipfluid.eval.harness import run_eval
 from vipfluid.eval.layout import job_dir
 
+pytestmark = pytest.mark.slow   # the evaluation pipeline (one process per job): make test-all
+
 
 def test_config_errors_are_one_line(tmp_path, capsys):
     for argv, field in [(["--preset", "fast"], "preset"), (["--methods", "lores,nope,hires"], "methods"),

@@ -9,6 +9,8 @@ from vipfluid.eval import eval_config
 from vipfluid.eval.harness import run_eval
 from vipfluid.eval.layout import job_dir
 
+pytestmark = pytest.mark.slow   # the Dask executor (a local cluster): make test-all
+
 
 def test_dask_executor_gives_the_local_tables(tmp_path):
     """A reduced evaluation (one scene, n* = 200, 6 frames, 64x36 px, HiRes and LoRes, seed 1) on a

@@ -11,6 +11,8 @@ from vipfluid.eval.harness import run_eval
 from vipfluid.eval.layout import job_dir
 from vipfluid.eval.publish import main as publish
 
+pytestmark = pytest.mark.slow   # eval --merge (several eval runs): make test-all
+
 KW = dict(n_stars=[200], methods=["hires", "lores"], frames=6, checkpoint=3, compare_after=2, width=64, height=36,
           figure_every=3)
 

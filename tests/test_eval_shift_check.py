@@ -7,6 +7,8 @@ import imageio.v3 as iio
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.slow   # the eval's shift check: make test-all
+
 spec = importlib.util.spec_from_file_location("eval_shift_check", Path(__file__).parents[1] / "scripts" / "eval_shift_check.py")
 shift = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(shift)

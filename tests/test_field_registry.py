@@ -56,6 +56,7 @@ def _by_pid(p, *fields):
     return {int(q): tuple(f.to_numpy()[i] for f in fields) for i, q in enumerate(pid[: p.n])}
 
 
+@pytest.mark.slow
 def test_a_new_field_follows_its_particles_through_every_event():
     t, p, sv, ad, tag, w, k = _setup()
     assert [e.name for e in p.fields][:7] == ["x", "v", "m", "r", "h", "level", "pid"]

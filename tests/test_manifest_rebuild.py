@@ -8,6 +8,8 @@ from vipfluid import Simulation
 from vipfluid.cli import main
 from vipfluid.config import ConfigError
 
+pytestmark = pytest.mark.slow   # a CLI run rebuilt from its manifest: make test-all
+
 
 FRESH_RUNTIME_PER_TEST = True   # a fresh Taichi runtime per test: kernels from the offline cache (conftest)
 

@@ -46,6 +46,7 @@ def test_bad_gaze_spec():
         Simulation("single-dam", n_star=100, method="vip", gaze="fixed:1,2")
 
 
+@pytest.mark.slow
 def test_vip_500_frames_conserves_and_stays_within_3x_hires_density_error():
     """Issue 4's acceptance run, at a small n*: 500 frames of vip on single-dam."""
     def run(method):

@@ -355,6 +355,7 @@ def test_balance_splits_a_particle_next_to_one_two_levels_finer(balance):
         assert s["balance_splits"] == s["splits"] == 0 and _wide_pairs(d) == wide0
 
 
+@pytest.mark.slow
 def test_cli_sets_adaptivity_and_writes_it_to_the_manifest(tmp_path):
     import json
     import subprocess

@@ -32,8 +32,8 @@ def _key(f):
 
 
 @pytest.mark.parametrize("method", [
-    "hires", "vip-tsp",
-    pytest.param("lores", marks=pytest.mark.slow), pytest.param("fovfluid", marks=pytest.mark.slow),
+    "vip-tsp",                                   # the adaptivity and Alg. 3's state: make test
+    pytest.param("hires", marks=pytest.mark.slow), pytest.param("lores", marks=pytest.mark.slow), pytest.param("fovfluid", marks=pytest.mark.slow),
     pytest.param("vip", marks=pytest.mark.slow)])
 def test_save_load_30_frames_gives_the_bits_of_the_run_that_never_stopped(method, tmp_path):
     kw = {"temporal": TSP_SLOW_CLOCK} if method == "vip-tsp" else {}
@@ -94,6 +94,7 @@ def test_a_state_is_refused_by_another_simulation_or_when_partial(tmp_path):
         State.load(tmp_path / "junk.npz")
 
 
+@pytest.mark.slow
 def test_a_cli_run_resumed_from_its_state_gives_the_frames_of_the_run_that_never_stopped(tmp_path, capsys):
     a, b = tmp_path / "a", tmp_path / "b"
     common = ["--frames", "6", "--save-every", "3", "--quiet"]

@@ -164,6 +164,7 @@ def test_a_resting_column_stays_at_rest_at_any_substep_count():
         assert held.outside_domain() == 0
 
 
+@pytest.mark.slow
 def test_a_converted_checkpoint_gains_no_energy():
     """§5.2.1's conversion (Simulation.load_state): HiRes's frame 100 of single-dam converted to
     LoRes, FovFluid and Ours, five frames on. With s_corr as a displacement per iteration each

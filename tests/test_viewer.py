@@ -222,6 +222,7 @@ def _fine_right(sim):
     return int(np.sum((st["level"] <= 1) & (st["x"][:, 0] >= 1.0)))
 
 
+@pytest.mark.slow
 def test_headless_gaze_moves_refinement(viewer, tmp_path):
     """Refinement follows the gaze within a few frames (one level per split frame, neighbours
     within one level, so the fovea's finest core is rimmed by levels 1 and 2); the left's fine
@@ -239,6 +240,7 @@ def test_headless_gaze_moves_refinement(viewer, tmp_path):
     assert a.std() > 10 and not np.array_equal(a, b)
 
 
+@pytest.mark.slow
 def test_headless_keys_pause_step_view_record_and_method(viewer, tmp_path):
     v = viewer
     f0 = v.sim.frame
@@ -270,6 +272,7 @@ def test_headless_keys_pause_step_view_record_and_method(viewer, tmp_path):
     assert v.controller.quit
 
 
+@pytest.mark.slow
 def test_reset_restores_and_replays_bit_for_bit(viewer):
     """r restores the in-memory checkpoint (the same Simulation object, no new build); the same
     gaze script then gives the same particles bit for bit (catches state the checkpoint misses)."""
@@ -290,6 +293,7 @@ def test_reset_restores_and_replays_bit_for_bit(viewer):
     assert v.builds == builds and v.restores == restores + 2
 
 
+@pytest.mark.slow
 def test_headless_cli_end_to_end(tmp_path, capsys):
     from vipfluid.cli import main
     shot = tmp_path / "shot.png"
