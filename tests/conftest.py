@@ -72,8 +72,9 @@ def rng():
 # Modules that take longest (measured with --durations, 2-core machine), started first: pytest-xdist
 # (--dist loadfile) hands modules to the two workers in collection order, and a long module
 # handed out last leaves one worker idle at the end (docs/decisions/test-suite-time.md).
-SLOW_FIRST = ("test_eval.py", "test_temporal.py", "test_methods.py", "test_neutral_adaptivity.py", "test_physics.py",
-              "test_eval_dask.py", "test_viewer.py", "test_adaptivity.py", "test_sources.py", "test_cli.py")
+SLOW_FIRST = ("test_eval.py", "test_temporal.py", "test_physics.py", "test_timestep.py", "test_neutral_adaptivity.py",
+              "test_adaptivity.py", "test_methods.py", "test_sources.py", "test_state.py", "test_eval_dask.py",
+              "test_viewer.py", "test_cli.py")
 
 
 def pytest_collection_modifyitems(config, items):

@@ -217,6 +217,7 @@ def test_guard_frames_zero_merges_next_frame():
     assert s["merges"] == 1 and p.n == 1
 
 
+@pytest.mark.slow
 def test_history_follows_particles_through_a_reorder(rng):
     """The solver permutes the arrays every substep; the split guard must move along."""
     npar = 6
@@ -290,6 +291,7 @@ def _run_frames(seed, frames=6):
     return p.numpy(), out
 
 
+@pytest.mark.slow
 def test_same_seed_same_bits_different_seed_differs():
     a, sa = _run_frames(11)
     b, sb = _run_frames(11)

@@ -178,6 +178,7 @@ def test_import_does_not_initialise_taichi():
     assert subprocess.run([PY, "-c", code], env=env, capture_output=True).returncode == 0
 
 
+@pytest.mark.slow
 def test_run_render_and_render_after_the_fact(tmp_path):
     out = tmp_path / "r"
     rc = main(["run", "--method", "lores", "--n-star", "300", "--frames", "4", "--save-every", "2", "--render",

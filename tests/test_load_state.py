@@ -5,6 +5,8 @@ import pytest
 
 from vipfluid.simulation import Simulation
 
+pytestmark = pytest.mark.slow   # the §5.2.1 conversion of a loaded state (the eval's checkpoints): make test-all
+
 
 @pytest.fixture(scope="module")
 def jet():

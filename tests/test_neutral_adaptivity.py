@@ -155,6 +155,7 @@ def test_events_leave_every_particle_reading_its_old_constraint():
     assert checked > 0
 
 
+@pytest.mark.slow
 def test_the_deferred_blend_in_the_first_substep_matches_a_pass_of_its_own():
     """After events the blend (δ_i from ρ at x) waits for the first substep, which measures ρ at x
     on the lists it builds at x* (pbf.defer_blend): the offsets it leaves are those of a sort,
@@ -196,6 +197,7 @@ def test_the_deferred_blend_in_the_first_substep_matches_a_pass_of_its_own():
     assert checked > 0
 
 
+@pytest.mark.slow
 def test_the_pre_pass_reuses_the_last_lists_only_while_they_hold():
     """The adaptivity's density pre-pass takes the last substep's neighbour lists when no particle
     was added, removed or reordered since (pbf.measure_density(reuse=True)): the same densities

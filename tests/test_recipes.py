@@ -7,6 +7,7 @@ import re
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from vipfluid import Simulation
 
@@ -20,6 +21,7 @@ def _recipe(title: str) -> str:
     return m.group(1)
 
 
+@pytest.mark.slow
 def test_recipe_a_method(monkeypatch):
     from vipfluid import methods
     from vipfluid.methods import Method
@@ -39,6 +41,7 @@ def test_recipe_a_method(monkeypatch):
     assert sim.outside_domain() == 0
 
 
+@pytest.mark.slow
 def test_recipe_a_scene(tmp_path):
     text = _recipe("A scene.")
     for name in ("[domain]", "[fluid]", "[[fluid.blocks]]", "[camera]", "scenes/schema.py", "--scene", "tests/test_scenes.py"):

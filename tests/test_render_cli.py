@@ -67,6 +67,7 @@ def test_export_mesh_missing_pysplashsurf_one_line(tmp_path, capsys, monkeypatch
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_run_render_diffuse_columns_and_mesh(tmp_path):
     pytest.importorskip("pysplashsurf", reason="pysplashsurf is in the test extra; install .[test]")
     out = tmp_path / "run"

@@ -6,6 +6,8 @@ import pytest
 from vipfluid import Simulation
 from vipfluid.adaptivity import AdaptivityConfig
 
+pytestmark = pytest.mark.slow   # the saliency every k frames (an optimisation; the terms are test_saliency.py): make test-all
+
 
 FRESH_RUNTIME_PER_TEST = True   # a fresh Taichi runtime per test: kernels from the offline cache (conftest)
 

@@ -5,6 +5,8 @@ import taichi as ti
 
 from vipfluid import Simulation
 
+pytestmark = pytest.mark.slow   # registered fields through sorts and events (test_field_registry.py keeps the registry): make test-all
+
 
 FRESH_RUNTIME_PER_TEST = True   # a fresh Taichi runtime per test: kernels from the offline cache (conftest)
 

@@ -51,6 +51,7 @@ def test_mass_balance_with_sink():
     assert s.particles == sim.particles.n
 
 
+@pytest.mark.slow
 def test_capacity_is_never_exceeded_and_logged(caplog):
     sc = _jet_scene(solver={"capacity_factor": 1.0}, emitters=[
         {"center": [0.5, 0.9, 0.5], "direction": [0, -1, 0], "speed": 4.0, "radius": 0.2}])

@@ -31,10 +31,8 @@ def _key(f):
     return (f.particles, f.substeps, f.iterations, f.max_speed, f.splits, f.merges, f.active_fraction, f.tau)
 
 
-@pytest.mark.parametrize("method", [
-    "vip-tsp",                                   # the adaptivity and Alg. 3's state: make test
-    pytest.param("hires", marks=pytest.mark.slow), pytest.param("lores", marks=pytest.mark.slow), pytest.param("fovfluid", marks=pytest.mark.slow),
-    pytest.param("vip", marks=pytest.mark.slow)])
+@pytest.mark.slow   # 30-50 s a method: make test-all
+@pytest.mark.parametrize("method", ["hires", "lores", "fovfluid", "vip", "vip-tsp"])
 def test_save_load_30_frames_gives_the_bits_of_the_run_that_never_stopped(method, tmp_path):
     kw = {"temporal": TSP_SLOW_CLOCK} if method == "vip-tsp" else {}
     sim = Simulation("faucet", n_star=250, method=method, seed=0, **kw)   # an emitter: its phase is state too

@@ -170,6 +170,7 @@ def _run(method, frames, temporal=None, n_star=250):
     return sim, out
 
 
+@pytest.mark.slow
 def test_the_pre_pass_reuses_lists_only_after_a_frame_that_solved_every_particle(runs):
     """An unsolved particle gets no neighbour list (Alg. 3), so the adaptivity's density pre-pass
     of the next frame must sort and build again (pbf.measure_density(reuse=True))."""
@@ -184,6 +185,7 @@ def test_the_pre_pass_reuses_lists_only_after_a_frame_that_solved_every_particle
     assert refused > 400
 
 
+@pytest.mark.slow
 def test_unsolved_particles_do_not_split_in_the_next_frame(runs):
     """Alg. 3 l. 16: a particle unsolved in frame f keeps at least its level through frame f+1's
     events (its pid survives a split as child 0's, so a split would show as a finer level)."""
@@ -222,6 +224,7 @@ class _Kept:
         return self._state
 
 
+@pytest.mark.slow
 def test_vip_tsp_with_the_controller_off_is_vip_bit_for_bit(runs):
     (a, _), (b, rows) = runs["vip"], runs["off"]
     assert all(r[0].tau < 0 for r in rows[3:]) and all(r[0].active_fraction == 1.0 for r in rows)
@@ -230,6 +233,7 @@ def test_vip_tsp_with_the_controller_off_is_vip_bit_for_bit(runs):
         np.testing.assert_array_equal(sa[k], sb[k])
 
 
+@pytest.mark.slow
 def test_vip_tsp_accelerates_when_tau_is_negative(runs):
     sim, rows = runs["on"]
     stats = [r[0] for r in rows]
