@@ -26,14 +26,27 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 
 
-def measure(scene: str, n_star: int, method: str, frames: int, temporal: str | None, arch: str) -> dict:
+def measure(scene: str, n_star: int, method: str, frames: int, temporal: str | None, arch: str,
+            profile_from: int = 100, settings: list[str] | None = None) -> dict:
     from vipfluid import Simulation, backend
     from vipfluid.temporal import frame_rate_stats, load_temporal
     backend.init(arch)
-    sim = Simulation(scene, n_star=n_star, method=method, arch=arch, temporal=load_temporal(temporal))
+    solver = {}
+    for kv in settings or []:
+        k, v = kv.split("=", 1)
+        solver[k.removeprefix("solver.")] = json.loads(v) if v[:1] in "0123456789-[{tf" else v
+    sim = Simulation(scene, n_star=n_star, method=method, arch=arch, temporal=load_temporal(temporal),
+                     **({"solver": solver} if solver else {}))
     stats, ke = [], []
+    work = 0.0                                   # particle-substeps of the profiled frames
     for f in range(1, frames + 1):
+        if f == profile_from:
+            # per-phase solver timers (pbf._tick: a sync per phase) on frames >= profile_from
+            sim.solver.profile = True
+            sim.solver.timers = {}
         stats.append(sim.step())                 # wall_ms is timed inside step: the energy below is not in it
+        if f >= profile_from:
+            work += stats[-1].particles * stats[-1].substeps
         if f > 150:
             n = sim.particles.n
             v = sim.particles.v.to_numpy()[:n].astype(np.float64)
@@ -58,6 +71,16 @@ def measure(scene: str, n_star: int, method: str, frames: int, temporal: str | N
         # everything but the adaptivity (solver, emitters, vip-tsp's activation and grids) per substep
         "solver_ms_per_substep_median": float(np.median([(s.wall_ms - s.adapt_ms) / max(s.substeps, 1) for s in st])),
         "density_error_mean": float(np.mean([s.density_error for s in st])),
+        # issue 34's per-particle costs over frames >= profile_from (solver timers, us per particle-substep):
+        # lists = the neighbour-list build, sort = predict + sort + reorder, solver = every phase
+        "profile_from": profile_from,
+        "iterations_per_substep": (float(np.mean([s.iterations / max(s.substeps, 1) for s in stats[profile_from - 1:]]))
+                                   if frames >= profile_from else None),
+        "timers_ms": dict(sim.solver.timers),
+        "list_us_per_particle_substep": 1e3 * sim.solver.timers.get("neighbours", 0.0) / work if work else None,
+        "sort_us_per_particle_substep": 1e3 * sim.solver.timers.get("sort", 0.0) / work if work else None,
+        "solver_us_per_particle_substep": 1e3 * sum(sim.solver.timers.values()) / work if work else None,
+        "neighbours_mean": float(sim.solver.grid.n_nbr.to_numpy()[:sim.particles.n].mean()),
         # issue 12's energy criteria over frames 151-200 (None for shorter runs)
         "ke_late": float(np.mean(ke)) if ke else None,
         "vmax_late": float(np.median([s.max_speed for s in late])) if late else None,
@@ -77,6 +100,20 @@ def table(rows: list[dict]) -> str:
                    f"{r['model_ms_mean']:.1f} | {f(r['wall'])} | {f(r['model'])} | {r['tau_window_mean']:.2f} ({r['clock']}) |")
     by = {r["method"]: r for r in rows}
     h = by.get("hires")
+    if any(r.get("solver_us_per_particle_substep") for r in rows):
+        # issue 34: the solver's cost per particle and substep, and against hires's
+        out += ["", f"Per particle and substep, frames >= {rows[0].get('profile_from')} (solver timers; x hires in brackets):", "",
+                "| method | iterations / substep | neighbours / particle | list us | sort us | solver us | speed-up (wall ms/frame) |",
+                "|---|---:|---:|---:|---:|---:|---:|"]
+        for r in rows:
+            if not r.get("solver_us_per_particle_substep"):
+                continue
+            x = lambda k, r=r: (f" ({r[k] / h[k]:.2f}x)" if h and h.get(k) else "")
+            out.append(f"| {r['method']} | {r['iterations_per_substep']:.2f}{x('iterations_per_substep')} | "
+                       f"{r['neighbours_mean']:.1f} | {r['list_us_per_particle_substep']:.3f}{x('list_us_per_particle_substep')} | "
+                       f"{r['sort_us_per_particle_substep']:.3f}{x('sort_us_per_particle_substep')} | "
+                       f"{r['solver_us_per_particle_substep']:.3f}{x('solver_us_per_particle_substep')} | "
+                       f"{(h['wall_ms_median'] / r['wall_ms_median']) if h else float('nan'):.2f}x |")
     if h and h.get("ke_late"):
         out += ["", "Frames 151-200 against hires (issue 12): KE / largest speed (median) / substeps", ""]
         for r in rows:
@@ -115,17 +152,21 @@ def main(argv=None) -> int:
     ap.add_argument("--arch", default="cpu")
     ap.add_argument("--json", default=str(HERE / "results" / "methods.json"))
     ap.add_argument("--calibrate", default=None, metavar="FILE", help="fit the model clock and write it here")
+    ap.add_argument("--profile-from", type=int, default=100, help="solver phase timers from this frame on")
+    ap.add_argument("--set", action="append", default=[], metavar="solver.KEY=VALUE",
+                    help="a solver setting for every run (e.g. solver.list_skin=0.2)")
     ap.add_argument("--one", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.one:
-        print(json.dumps(measure(a.scene, a.n_star, a.methods, a.frames, a.temporal, a.arch)))
+        print(json.dumps(measure(a.scene, a.n_star, a.methods, a.frames, a.temporal, a.arch, a.profile_from, a.set)))
         return 0
     from vipfluid.io import machine_info, write_json_atomic
     info = machine_info()
     rows = []
     for m in a.methods.split(","):
         cmd = [sys.executable, __file__, "--one", "--scene", a.scene, "--n-star", str(a.n_star), "--methods", m,
-               "--frames", str(a.frames), "--arch", a.arch] + (["--temporal", a.temporal] if a.temporal else [])
+               "--frames", str(a.frames), "--arch", a.arch, "--profile-from", str(a.profile_from)]
+        cmd += (["--temporal", a.temporal] if a.temporal else []) + [x for kv in a.set for x in ("--set", kv)]
         r = subprocess.run(cmd, capture_output=True, text=True)
         if r.returncode != 0:
             print(f"{m}: failed\n{r.stderr[-2000:]}", file=sys.stderr)
