@@ -19,7 +19,7 @@ FRESH_RUNTIME_PER_TEST = True   # a fresh Taichi runtime per test: kernels from 
 
 R_STAR = 0.01
 # capacity-sized fields that are per-substep or per-frame scratch, rewritten before they are read
-SOLVER_SCRATCH = {"dx", "lam", "rho", "err", "omega", "v2", "alive", "hq", "ihq", "xsph_e", "react", "xb"}
+SOLVER_SCRATCH = {"dx", "lam", "rho", "err", "omega", "v2", "alive", "hq", "ihq", "xsph_e", "react"}
 ADAPT_SCRATCH = {"tgt", "ksplit", "fitq", "state", "best", "partner", "alive"}
 
 

@@ -69,14 +69,6 @@ class SolverConfig(StrictModel):
     """Bed-friction rate k (1/s) over floors; walls stay free-slip; 0 = free slip everywhere
     (docs/decisions/wall-friction.md)."""
     max_neighbors: Annotated[int, Field(ge=8, le=1024)] = 96
-    """Neighbours a particle may have within its reach (more are dropped, with a warning)."""
-    list_skin: Annotated[float, Field(ge=0, le=1.0)] = 0.0
-    """Verlet skin of the neighbour lists, a fraction of the support: the lists hold the pairs
-    within (1 + skin) x their reach and are reused over substeps until a particle has moved
-    skin/2 of its support (docs/decisions/verlet-lists.md); 0 = sorted and built every substep."""
-    local_reach: bool = True
-    """Each particle's list scan reaches its pair reach with the largest support in the cells
-    around it, not with the coarsest level present (the same lists; benchmarks/NOTES.md §19)."""
     relax_iterations: Annotated[int, Field(ge=0, le=100)] = 10
     """Position-only projections after split/merge (adaptive methods; 0 = off)."""
     n_levels: Annotated[int, Field(ge=1, le=8)] = 4

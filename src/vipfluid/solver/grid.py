@@ -107,29 +107,19 @@ def for_all_in_reach(p, reach, start: ti.template(), cg: ti.template(), R: ti.te
 @ti.data_oriented
 class NeighborGrid:
     def __init__(self, lo, hi, cell_size: float, capacity: int, max_neighbors: int, reach: int = 2,
-                 min_cell_size: float | None = None, guard: int | None = None, grow: float = 1.0):
+                 min_cell_size: float | None = None, guard: int | None = None):
         """``cell_size``: the largest support radius now; ``min_cell_size``: the smallest it may
         ever be set to (the cell arrays are allocated once, for that size: Taichi kernels keep
         the fields they were compiled with, so reallocating later would leave them stale).
         ``guard`` (>= reach, default reach): cells of margin on every side; with guard > reach
         the grid can serve a few particles of a support wider than its cells' (``set_cell_size``'s
-        ``wide``, up to guard / reach times the cells' support). ``grow`` > 1: Verlet lists,
-        candidates within ``grow`` x the pair reach (``cand``; :meth:`filter` keeps the pairs
-        within reach at the present positions in ``nbr``); the supports given to
-        ``set_cell_size`` must then be grown by it too."""
+        ``wide``, up to guard / reach times the cells' support)."""
         self.reach = int(reach)  # cells per support radius: a query scans (2 reach + 1)^2 rows
         self.guard = max(int(guard or reach), self.reach)
         self.capacity = int(capacity)
         self.max_neighbors = int(max_neighbors)
-        # Verlet skin: the candidates are every j within grow x the pair reach (grow = 1 + skin),
-        # a superset of the pairs within reach while no particle moves more than skin/2 of its
-        # support (PBFSolver's list reuse); set_cell_size takes supports already grown
-        self.grow = float(grow)
-        self.cand_cap = (self.max_neighbors if self.grow == 1.0
-                         else int(math.ceil(self.max_neighbors * self.grow ** 3)))
         self._all = None                          # all-ones mask for build() without one
         self._hq = self._ihq = None               # h^±a for build() without them
-        self._cand_overflow = False
         self.lo = np.asarray(lo, dtype=np.float64)
         self.hi = np.asarray(hi, dtype=np.float64)
         self.min_cell_size = float(min(cell_size, min_cell_size or cell_size))
@@ -141,9 +131,6 @@ class NeighborGrid:
         self.order = ti.field(ti.i32, c)         # sorted position -> old index
         self.nbr = ti.field(ti.i32, (c, self.max_neighbors))
         self.n_nbr = ti.field(ti.i32, c)
-        # the candidates the cell walk finds: the lists themselves without a skin
-        self.cand = self.nbr if self.grow == 1.0 else ti.field(ti.i32, (c, self.cand_cap))
-        self.n_cand = self.n_nbr if self.grow == 1.0 else ti.field(ti.i32, c)
         self.n_raw = ti.field(ti.i32, c)         # neighbour count before truncation to max_neighbors
         self.overflow = ti.field(ti.i32, ())     # largest neighbour count seen (incl. dropped)
         self._alloc_cells()
@@ -180,12 +167,6 @@ class NeighborGrid:
         self.cursor = ti.field(ti.i32, cap)
         # cells within reach of a particle of the wide support (set_cell_size(wide=...))
         self.near_wide = ti.field(ti.i32, cap) if self.guard > self.reach else None
-        # the reach rule (benchmarks/NOTES.md §19): the largest support in each cell, then in
-        # the (2 reach + 1)^3 cells around it (a separable max); a particle's scan reaches
-        # pair_reach(h_i, that), not pair_reach(h_i, the largest support present)
-        self.hcell = ti.field(ti.f32, cap)
-        self.hnear = ti.field(ti.f32, cap)
-        self.local_reach = True
 
     # ------------------------------------------------------------------ sort
     def sort(self, pos, alive, n: int, stable: bool = True) -> int:
@@ -278,90 +259,13 @@ class NeighborGrid:
             self._k_hpow(h, n)
             hq, ihq = self._hq, self._ihq
         wide = int(self.wide > self.support * (1 + 1e-9))
-        grow = float(self.grow)
         if wide:
             self._k_mark_wide(pos, h, n, o[0], o[1], o[2], 1.0 / self.cell_size, nx, ny, nz, self.ncells,
-                              self.support / grow * (1 + 1e-6), grow)
-        local = int(self.local_reach)
-        if local:
-            self._k_hcell(h, nx, ny, nz)
+                              self.support * (1 + 1e-6))
         self._k_build(pos, h, hq, ihq, active, n, o[0], o[1], o[2], 1.0 / self.cell_size, nx, ny, nz, wide,
-                      self.wide, grow, local)
+                      self.wide)
         self._k_max_raw(n, (n + SCAN_BLOCK - 1) // SCAN_BLOCK)
-        if self.grow == 1.0:
-            return int(self.overflow[None])
-        self._cand_overflow = int(self.overflow[None]) > self.cand_cap
-        return self.filter(pos, h, n, active, hq, ihq)
-
-    def filter(self, pos, h, n: int, active, hq, ihq) -> int:
-        """Verlet lists (grow > 1): ``nbr`` = the candidates of the last build within their pair
-        reach at ``pos`` now, in candidate order (the order a build at ``pos`` would give while
-        no particle changed cell). Returns the largest count, or max_neighbors + 1 where a
-        candidate list overflowed at the build (pairs may be missing: a warning)."""
-        self.overflow[None] = 0
-        self._k_filter(pos, h, hq, ihq, active, n)
-        self._k_max_raw(n, (n + SCAN_BLOCK - 1) // SCAN_BLOCK)
-        mx = int(self.overflow[None])
-        return max(mx, self.max_neighbors + 1) if self._cand_overflow else mx
-
-    @ti.kernel
-    def _k_filter(self, pos: ti.template(), h: ti.template(), hq: ti.template(), ihq: ti.template(),
-                  active: ti.template(), n: ti.i32):
-        for i in range(n):
-            cnt = 0
-            if active[i] != 0:
-                p = pos[i]
-                hi = h[i]
-                hqi = hq[i]
-                ihqi = ihq[i]
-                for k in range(self.n_cand[i]):
-                    j = self.cand[i, k]
-                    d = p - pos[j]
-                    d2 = d.dot(d)
-                    hj = h[j]
-                    hij = hi                  # the pair reach, as _task_list takes it
-                    if hj > hi:
-                        hij = hj * hqi * ihq[j]
-                    elif hj < hi:
-                        hij = hi * hq[j] * ihqi
-                    if d2 < hij * hij:
-                        if cnt < ti.static(self.max_neighbors):
-                            self.nbr[i, cnt] = j
-                        cnt += 1
-            self.n_nbr[i] = ti.min(cnt, self.max_neighbors)
-            self.n_raw[i] = cnt
-
-    @ti.kernel
-    def _k_hcell(self, h: ti.template(), nx: ti.i32, ny: ti.i32, nz: ti.i32):
-        """hnear[c] = the largest h of the sorted particles in the cells within ``reach`` cells of
-        c on every axis (max over cells, then along x, y, z: order-independent, exact)."""
-        R = ti.static(self.reach)
-        for c in range(nx * ny * nz):
-            m = 0.0
-            for s in range(self.start[c], self.start[c + 1]):
-                m = ti.max(m, h[s])
-            self.hcell[c] = m
-        for c in range(nx * ny * nz):                 # along x
-            ix = c % nx
-            m = 0.0
-            for d in ti.static(range(-R, R + 1)):
-                if 0 <= ix + d < nx:
-                    m = ti.max(m, self.hcell[c + d])
-            self.hnear[c] = m
-        for c in range(nx * ny * nz):                 # along y
-            iy = (c // nx) % ny
-            m = 0.0
-            for d in ti.static(range(-R, R + 1)):
-                if 0 <= iy + d < ny:
-                    m = ti.max(m, self.hnear[c + d * nx])
-            self.hcell[c] = m
-        for c in range(nx * ny * nz):                 # along z
-            iz = c // (nx * ny)
-            m = 0.0
-            for d in ti.static(range(-R, R + 1)):
-                if 0 <= iz + d < nz:
-                    m = ti.max(m, self.hcell[c + d * nx * ny])
-            self.hnear[c] = m
+        return int(self.overflow[None])
 
     @ti.kernel
     def _k_hpow(self, h: ti.template(), n: ti.i32):
@@ -372,17 +276,15 @@ class NeighborGrid:
 
     @ti.kernel
     def _k_mark_wide(self, pos: ti.template(), h: ti.template(), n: ti.i32, ox: ti.f32, oy: ti.f32, oz: ti.f32,
-                     inv: ti.f32, nx: ti.i32, ny: ti.i32, nz: ti.i32, ncells: ti.i32, h_cells: ti.f32,
-                     grow: ti.f32):
+                     inv: ti.f32, nx: ti.i32, ny: ti.i32, nz: ti.i32, ncells: ti.i32, h_cells: ti.f32):
         for c in range(ncells):
             self.near_wide[c] = 0
         for i in range(n):
             hi = h[i]
             if hi > h_cells:
-                # every j a pair reach of i finds lies within h_i of it (pair reach <= max(h_i, h_j)),
-                # within grow h_i with the skin
+                # every j a pair reach of i finds lies within h_i of it (pair reach <= max(h_i, h_j))
                 p = pos[i]
-                r = hi * grow * (1.0 + 1e-5)
+                r = hi * (1.0 + 1e-5)
                 x0 = ti.max(ti.cast(ti.floor((p[0] - r - ox) * inv), ti.i32), 0)
                 x1 = ti.min(ti.cast(ti.floor((p[0] + r - ox) * inv), ti.i32), nx - 1)
                 y0 = ti.max(ti.cast(ti.floor((p[1] - r - oy) * inv), ti.i32), 0)
@@ -422,27 +324,23 @@ class NeighborGrid:
                     hij = hj * ret.hqi * data[3][j]
                 elif hj < hi:
                     hij = hi * data[2][j] * ret.ihqi
-                hij *= ret.grow
                 if d2 < hij * hij:
-                    if ret.cnt < ti.static(self.cand_cap):
-                        self.cand[ret.i, ret.cnt] = j
+                    if ret.cnt < ti.static(self.max_neighbors):
+                        self.nbr[ret.i, ret.cnt] = j
                     ret.cnt += 1
 
     @ti.func
-    def _list_of(self, i, p, hi, hmax, grow, cg: ti.template(), R: ti.template(), unroll: ti.template(),
+    def _list_of(self, i, p, hi, hmax, cg: ti.template(), R: ti.template(), unroll: ti.template(),
                  data: ti.template()):
-        """i's neighbours from the cells within its largest pair reach (times ``grow``, the
-        skin), for supports up to ``hmax`` (<= R cells, grown); returns the count (entries
-        beyond max_neighbors dropped)."""
+        """i's neighbours from the cells within its largest pair reach, for supports up to
+        ``hmax`` (<= R cells); returns the count (entries beyond max_neighbors dropped)."""
         # the farthest any j can reach i: its pair reach with the largest support the cells
         # allow (monotone in h_j), so a fine particle among coarse ones scans only the rows and
         # cells within that, not within h_max (benchmarks/NOTES.md §8)
         ri = hi
-        hm = hmax / grow
-        if hm > hi:
-            ri = pair_reach_ti(hi, hm)
-        ri *= grow
-        ret = ti.Struct(i=i, p=p, hi=hi, hqi=data[2][i], ihqi=data[3][i], ri2=ri * ri, grow=grow, cnt=0)
+        if hmax > hi:
+            ri = pair_reach_ti(hi, hmax)
+        ret = ti.Struct(i=i, p=p, hi=hi, hqi=data[2][i], ihqi=data[3][i], ri2=ri * ri, cnt=0)
         for_all_in_reach(p, ri, self.start, cg, R, unroll, self._task_list, ret, data)
         return ret.cnt
 
@@ -450,7 +348,7 @@ class NeighborGrid:
     def _k_build(self, pos: ti.template(), h: ti.template(), hq: ti.template(), ihq: ti.template(),
                  active: ti.template(), n: ti.i32, ox: ti.f32,
                  oy: ti.f32, oz: ti.f32, inv: ti.f32, nx: ti.i32, ny: ti.i32, nz: ti.i32, wide: ti.i32,
-                 h_wide: ti.f32, grow: ti.f32, local: ti.i32):
+                 h_wide: ti.f32):
         R = ti.static(self.reach)
         G = ti.static(self.guard)
         hmax = R / inv
@@ -468,19 +366,11 @@ class NeighborGrid:
                         cz = ti.min(ti.max(ti.cast(ti.floor((p[2] - oz) * inv), ti.i32), 0), nz - 1)
                         near = self.near_wide[(cz * ny + cy) * nx + cx]
                 if near == 0:
-                    hm = hmax
-                    if local != 0:
-                        # every j within reach of i lies within R cells of i's cell, so its h is at
-                        # most hnear there: i scans pair_reach(h_i, hnear), the same lists
-                        cx = ti.min(ti.max(ti.cast(ti.floor((p[0] - ox) * inv), ti.i32), 0), nx - 1)
-                        cy = ti.min(ti.max(ti.cast(ti.floor((p[1] - oy) * inv), ti.i32), 0), ny - 1)
-                        cz = ti.min(ti.max(ti.cast(ti.floor((p[2] - oz) * inv), ti.i32), 0), nz - 1)
-                        hm = ti.min(hmax, self.hnear[(cz * ny + cy) * nx + cx] * grow)
-                    cnt = self._list_of(i, p, hi, hm, grow, cg, R, True, (pos, h, hq, ihq))
+                    cnt = self._list_of(i, p, hi, hmax, cg, R, True, (pos, h, hq, ihq))
                 else:
                     if ti.static(G > R):
-                        cnt = self._list_of(i, p, hi, h_wide, grow, cg, G, False, (pos, h, hq, ihq))
-            self.n_cand[i] = ti.min(cnt, self.cand_cap)
+                        cnt = self._list_of(i, p, hi, h_wide, cg, G, False, (pos, h, hq, ihq))
+            self.n_nbr[i] = ti.min(cnt, self.max_neighbors)
             self.n_raw[i] = cnt
 
     @ti.kernel

@@ -172,24 +172,10 @@ class PBFSolver:
         self.lam_ref0 = 1.0 / self.s_ref0
         lo_l, hi_l = level_range or (0, table.n_levels - 1)
         h_max = float(table.support(hi_l))
-        # Verlet skin (cfg.list_skin, docs/decisions/verlet-lists.md): the lists hold the pairs
-        # within (1 + skin) x their reach and are reused over substeps while every particle
-        # moved less than skin/2 of its support since the build; room for the extra candidates
-        self.skin = float(cfg.list_skin)
-        self._grow = 1.0 + self.skin
         # one guard cell more than the reach: a sparse coarsest level is served as the grid's
         # wide support (set_level_range), its neighbours scanning one more cell each side
-        self.grid = NeighborGrid(boundary.domain_lo, boundary.domain_hi, cell_size_for(h_max) * self._grow, c,
-                                 cfg.max_neighbors, min_cell_size=cell_size_for(float(table.support(lo_l))), guard=3,
-                                 grow=self._grow)
-        self.grid.local_reach = bool(cfg.local_reach)
-        self.xb = ti.Vector.field(3, ti.f32, c) if self.skin > 0.0 else None   # x* at the last list build
-        self._skin_out = ti.field(ti.f32, 2)     # largest |x* - x_b| / h, removed particles
-        self._built = None            # (epoch, active version) of the last build, while its lists may be reused
-        self._active_version = 0      # bumped whenever the activation toggle changes
-        self._last_max_nbr = 0
-        self.lists_built = 0          # substeps that built their lists / reused them (benchmarks, tests)
-        self.lists_kept = 0
+        self.grid = NeighborGrid(boundary.domain_lo, boundary.domain_hi, cell_size_for(h_max), c, cfg.max_neighbors,
+                                 min_cell_size=cell_size_for(float(table.support(lo_l))), guard=3)
         self.levels_present = (lo_l, hi_l)
         self._alloc_lo = lo_l
         self.g = np.asarray(cfg.gravity, np.float32)
@@ -245,10 +231,9 @@ class PBFSolver:
         h_hi = float(self.table.support(hi))
         if (counts is not None and hi > lo and hi - 1 >= self._alloc_lo
                 and counts[hi] <= WIDE_FRACTION * max(sum(counts), 1)):
-            self.grid.set_cell_size(cell_size_for(float(self.table.support(hi - 1))) * self._grow,
-                                    wide=cell_size_for(h_hi) * self._grow)
+            self.grid.set_cell_size(cell_size_for(float(self.table.support(hi - 1))), wide=cell_size_for(h_hi))
         else:
-            self.grid.set_cell_size(cell_size_for(h_hi) * self._grow)
+            self.grid.set_cell_size(cell_size_for(h_hi))
 
     # ================================================================== host step
     def _tick(self, name: str) -> None:
@@ -271,31 +256,18 @@ class PBFSolver:
         # particles: the sinks take theirs one substep later, or the blend would fill the holes
         # they leave with a density that pushes (docs/decisions/adaptivity-deferred-blend.md)
         self._k_predict(n, dt, g[0], g[1], g[2], self.n_sinks if pending is None else 0, decay)
-        removed = 0
-        if pending is None and self._lists_hold(n):
-            # Verlet reuse: no particle moved skin/2 of its support since the build, none was
-            # added, removed, reordered or toggled: the candidates still hold every pair in
-            # reach; the lists are those of them within reach at x* now
-            self._tick("sort")
-            max_nbr = self.grid.filter(self.xp, p.h, n, self.active, self.hq, self.ihq)
-            self._last_max_nbr = max_nbr
-            self.lists_kept += 1
-            self._tick("neighbours")
-        else:
-            n_alive = self.grid.sort(self.xp, self.alive, n, stable=self.stable_sort)
-            for hook in self.reorder_hooks:   # unregistered per-particle state owned elsewhere
-                hook(self.grid.order, n)
-            self._reorder(n)
-            removed = n - n_alive
-            p.truncate(n_alive)     # the sort put the removed particles after the live ones
-            n = n_alive
-            self._tick("sort")
-            # a pending blend needs every particle's density at x, the unsolved ones' too (Alg. 3)
-            max_nbr = self.grid.build(self.xp, p.h, n, self.active if pending is None else None, self.hq, self.ihq)
-            self._lists_epoch = p.epoch if (self.n_inactive == 0 or pending is not None) else None
-            self._mark_build(n, pending is None)
-            self._last_max_nbr = max_nbr
-            self._tick("neighbours")
+        n_alive = self.grid.sort(self.xp, self.alive, n, stable=self.stable_sort)
+        for hook in self.reorder_hooks:   # unregistered per-particle state owned elsewhere
+            hook(self.grid.order, n)
+        self._reorder(n)
+        removed = n - n_alive
+        p.truncate(n_alive)     # the sort put the removed particles after the live ones
+        n = n_alive
+        self._tick("sort")
+        # a pending blend needs every particle's density at x, the unsolved ones' too (Alg. 3)
+        max_nbr = self.grid.build(self.xp, p.h, n, self.active if pending is None else None, self.hq, self.ihq)
+        self._lists_epoch = p.epoch if (self.n_inactive == 0 or pending is not None) else None
+        self._tick("neighbours")
         if pending is not None:
             # the post-event density pass of defer_blend, on this substep's lists: ρ at the
             # positions x of the events' state (the lists were built at x* = x + dt v; a pair
@@ -347,40 +319,6 @@ class PBFSolver:
         self._tick("velocity")
         return SubstepStats(dt, it, err_mean, err_max, max_nbr, removed)
 
-    def _mark_build(self, n: int, reusable: bool) -> None:
-        """Remember this build's positions and epoch for the Verlet reuse (skin > 0)."""
-        self.lists_built += 1
-        if self.skin == 0.0:
-            return
-        self._built = (self.p.epoch, self._active_version) if reusable else None
-        self._k_mark_build(n)
-
-    def _lists_hold(self, n: int) -> bool:
-        """Whether the last build's lists still hold every pair within reach at x* (skin > 0):
-        the same particles in the same order and activation, none removed by a sink this
-        predict, and max_i |x*_i - x_b,i| / h_i < skin / 2 (then |x_ij| grew or shrank by less
-        than skin (h_i + h_j)/2 <= skin x the pair reach)."""
-        if self.skin == 0.0 or self._built != (self.p.epoch, self._active_version) or n == 0:
-            return False
-        self._k_skin_check(n)
-        out = self._skin_out.to_numpy()
-        return bool(out[1] == 0.0 and out[0] < 0.5 * self.skin)
-
-    @ti.kernel
-    def _k_mark_build(self, n: ti.i32):
-        for i in range(n):
-            self.xb[i] = self.xp[i]
-
-    @ti.kernel
-    def _k_skin_check(self, n: ti.i32):
-        self._skin_out[0] = 0.0
-        self._skin_out[1] = 0.0
-        for i in range(n):
-            d = self.xp[i] - self.xb[i]
-            ti.atomic_max(self._skin_out[0], d.norm() / self.p.h[i])      # a max: the same in any order
-            if self.alive[i] == 0:
-                ti.atomic_max(self._skin_out[1], 1.0)
-
     def measure_density(self, project: bool = True, reuse: bool = False) -> None:
         """Sort, neighbour lists and one density pass at the current positions (x* = x), every
         particle solved: fills ``rho`` (and the lists) for the particles in their new order.
@@ -401,21 +339,17 @@ class PBFSolver:
         self._k_predict(n, 0.0, 0.0, 0.0, 0.0, 0, 1.0)       # x* = x, v unchanged, no sinks
         if project:
             self._k_project(n, self.b.n_planes, self.b.n_boxes)
-        if (reuse and self._lists_epoch == p.epoch and self._pending_blend is None
-                and (self.skin == 0.0 or self._lists_hold(n))):
+        if reuse and self._lists_epoch == p.epoch and self._pending_blend is None:
             # (None, no complete lists, never equals the epoch; a pending blend comes after events,
             # which always change the epoch)
             self.reused_lists += 1
-            if self.skin > 0.0:       # the candidates at x = x*: exact lists
-                self._last_max_nbr = self.grid.filter(self.xp, p.h, n, self.active, self.hq, self.ihq)
         else:
             self.grid.sort(self.xp, self.alive, n, stable=self.stable_sort)
             for hook in self.reorder_hooks:
                 hook(self.grid.order, n)
             self._reorder(n)
-            self._last_max_nbr = self.grid.build(self.xp, p.h, n, None, self.hq, self.ihq)
+            self.grid.build(self.xp, p.h, n, None, self.hq, self.ihq)
             self._lists_epoch = p.epoch
-            self._mark_build(n, True)
         self._k_lambda(n, self.table.rest_density, self.s_ref0, self.h0, self.cfg.relaxation, self.b.n_planes,
                        self.b.n_boxes)
         self._k_commit_positions(n)
@@ -428,7 +362,6 @@ class PBFSolver:
         self.p.fields.reset(owner="solver")      # each field's reset rule (|ω|, δ, boost: 0; active: 1)
         self._pending_blend = None
         self._lists_epoch = None
-        self._built = None
 
     # ------------------------------------------------------------------ state (vipfluid/state.py)
     _GRID_ROWS = ("cell", "order", "n_nbr", "n_raw")      # per particle
@@ -444,10 +377,7 @@ class PBFSolver:
         lists = self._lists_epoch is not None and self._lists_epoch == p.epoch
         d = {"n_inactive": self.n_inactive, "levels_present": list(self.levels_present), "blend_time": self.blend_time,
              "deferred_blends": self.deferred_blends, "reused_lists": self.reused_lists, "lists": lists,
-             "grid": {"support": g.support, "wide": g.wide}, "pending_blend": None,
-             "lists_built": self.lists_built, "lists_kept": self.lists_kept, "last_max_nbr": self._last_max_nbr,
-             "active_version": self._active_version,
-             "verlet": lists and self._built == (p.epoch, self._active_version)}
+             "grid": {"support": g.support, "wide": g.wide}, "pending_blend": None}
         if lists:
             save_fields(arrays, "solver.grid", g, self._GRID_ROWS, rows=n)
             k = int(g.n_nbr.to_numpy()[:n].max()) if n else 0
@@ -455,12 +385,6 @@ class PBFSolver:
             save_fields(arrays, "solver.grid", g, self._GRID_CELLS, rows=g.ncells + 1)
             arrays["solver.grid.overflow"] = np.asarray(g.overflow[None])
             save_fields(arrays, "solver", self, ("hq", "ihq"), rows=n)
-            if self.xb is not None:
-                save_fields(arrays, "solver", self, ("xb",), rows=n)
-                k = int(g.n_cand.to_numpy()[:n].max()) if n else 0
-                arrays["solver.grid.cand"] = g.cand.to_numpy()[:n, :k]
-                save_fields(arrays, "solver.grid", g, ("n_cand",), rows=n)
-                arrays["solver.grid.cand_overflow"] = np.asarray(int(g._cand_overflow))
         if self._pending_blend is not None:
             ref, since, boost = self._pending_blend
             arrays["solver.blend.ref"] = ref.to_numpy()[:n]
@@ -484,15 +408,6 @@ class PBFSolver:
             g.overflow[None] = int(arrays["solver.grid.overflow"])
             load_fields(arrays, "solver", self, ("hq", "ihq"))
             self._lists_epoch = self.p.epoch
-        self.lists_built, self.lists_kept = int(d.get("lists_built", 0)), int(d.get("lists_kept", 0))
-        self._last_max_nbr = int(d.get("last_max_nbr", 0))
-        self._active_version = int(d.get("active_version", 0))
-        self._built = None
-        if d.get("verlet") and self.xb is not None and "solver.xb" in arrays:
-            load_fields(arrays, "solver", self, ("xb",))
-            load_fields(arrays, "solver.grid", g, ("cand", "n_cand"))
-            g._cand_overflow = bool(arrays["solver.grid.cand_overflow"])
-            self._built = (self.p.epoch, self._active_version)
         self._pending_blend = None
         if d.get("pending_blend") is not None:
             if blend_fields is None:
@@ -702,10 +617,8 @@ class PBFSolver:
         if mask is None:
             if self.n_inactive:
                 self.active.fill(1)
-                self._active_version += 1
             self.n_inactive = 0
             return
-        self._active_version += 1
         m = np.ones(self.p.capacity, np.int32)
         m[:n] = np.asarray(mask).reshape(-1)[:n] != 0
         self.n_inactive = int(n - m[:n].sum())
