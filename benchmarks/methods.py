@@ -154,7 +154,7 @@ def main(argv=None) -> int:
     ap.add_argument("--calibrate", default=None, metavar="FILE", help="fit the model clock and write it here")
     ap.add_argument("--profile-from", type=int, default=100, help="solver phase timers from this frame on")
     ap.add_argument("--set", action="append", default=[], metavar="solver.KEY=VALUE",
-                    help="a solver setting for every run (e.g. solver.list_skin=0.2)")
+                    help="a solver setting for every run (e.g. solver.cfl=0.3)")
     ap.add_argument("--one", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.one:
