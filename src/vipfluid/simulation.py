@@ -610,9 +610,8 @@ class Simulation:
             raise ConfigError(f"state: {len(h['emitters'])} emitters, this scene has {len(self.emitters)}")
         for e, d in zip(self.emitters, h["emitters"], strict=True):
             e.load_state_dict(d)
-        if h["solver"].get("pending_blend") is not None:
-            self._conversion_blend_fields()
-        self.solver.load_state_dict(h["solver"], state.arrays, getattr(self, "_conversion_fields", None))
+        blend = self._conversion_blend_fields() if h["solver"].get("pending_blend") is not None else None
+        self.solver.load_state_dict(h["solver"], state.arrays, blend)
         if self.method.adaptive:
             self._last_eval = sim.get("last_eval")
             self.adapt.load_state_dict(h["adaptivity"])

@@ -364,10 +364,7 @@ class Particles:
                 continue
             if e.name not in fields:
                 raise KeyError(e.name)
-            a = np.asarray(fields[e.name])
-            full = np.zeros((self.capacity,) + a.shape[1:], a.dtype)
-            full[:n] = a[:n]
-            e.field.from_numpy(full)
+            fill_rows(e.field, np.asarray(fields[e.name])[:n])
         self._n, self.next_pid, self.epoch = n, int(d["next_pid"]), int(d["epoch"])
 
     def numpy(self) -> dict[str, np.ndarray]:
@@ -395,7 +392,11 @@ def load_fields(arrays: dict, prefix: str, obj, names) -> None:
         key = f"{prefix}.{k}"
         if f is None or key not in arrays:
             continue
-        a = np.asarray(arrays[key])
-        full = np.zeros_like(f.to_numpy())
-        full[tuple(slice(0, s) for s in a.shape)] = a
-        f.from_numpy(full)
+        fill_rows(f, np.asarray(arrays[key]))
+
+
+def fill_rows(f, a: np.ndarray) -> None:
+    """Write ``a`` into the leading rows (and columns) of Taichi field ``f``, zero elsewhere."""
+    full = np.zeros_like(f.to_numpy())
+    full[tuple(slice(0, s) for s in a.shape)] = a
+    f.from_numpy(full)
