@@ -123,3 +123,36 @@ def test_overflow_is_reported(rng):
     *_, mx, g = _run(x, h, np.zeros(3), np.ones(3), max_neighbors=16)
     assert mx == n - 1
     assert g.n_nbr.to_numpy()[:n].max() == 16
+
+
+@pytest.mark.parametrize("levels", [(0, 3), (1, 2), (0, 0)])
+def test_per_level_lists_equal_brute_force(levels, rng):
+    """One grid per level (level_lists.py): every list equals brute force (mixed levels, a
+    crowded corner, particles on a wall and a few outside the domain), for a range of levels
+    present, and only the active particles get a list."""
+    from vipfluid.solver.kernels import PAIR_EXP
+    from vipfluid.solver.level_lists import LevelLists
+    n = 1800
+    lo, hi = np.zeros(3), np.array([1.0, 0.6, 0.8])
+    x = rng.uniform(lo, hi, (n, 3))
+    x[:50] = np.clip(x[:50], lo, lo + 0.01)          # crowd a corner
+    x[50:80, 1] = hi[1]                              # on a wall
+    x[80:90] += np.array([0.0, 0.0, 0.15])           # above the domain's top (clamped cells)
+    supports = [0.05 * 2.0 ** (k / 3.0) for k in range(4)]
+    lev = rng.integers(levels[0], levels[1] + 1, n)
+    h32 = np.asarray(supports, np.float32)[lev]
+    g = NeighborGrid(lo, hi, cell_size_for(supports[-1]), n, 256, min_cell_size=cell_size_for(supports[0]), guard=3)
+    ll = LevelLists(g, supports, n)
+    pos = ti.Vector.field(3, ti.f32, n); pos.from_numpy(x.astype(np.float32))
+    hf = ti.field(ti.f32, n); hf.from_numpy(h32)
+    lf = ti.field(ti.i32, n); lf.from_numpy(lev.astype(np.int32))
+    hq = ti.field(ti.f32, n); hq.from_numpy(h32 ** np.float32(PAIR_EXP))
+    ihq = ti.field(ti.f32, n); ihq.from_numpy(np.float32(1.0) / h32 ** np.float32(PAIR_EXP))
+    act = rng.integers(0, 4, n) > 0
+    af = ti.field(ti.i32, n); af.from_numpy(act.astype(np.int32))
+    mx = ll.build(pos, hf, lf, n, af, hq, ihq, *levels)
+    nn = g.n_nbr.to_numpy()[:n]; nb = g.nbr.to_numpy()[:n]
+    ref = brute_force_neighbors(x, h32.astype(np.float64))
+    for i in range(n):
+        assert set(nb[i, :nn[i]].tolist()) == (ref[i] if act[i] else set()), i
+    assert mx == max(len(ref[i]) for i in range(n) if act[i])

@@ -69,6 +69,10 @@ class SolverConfig(StrictModel):
     """Bed-friction rate k (1/s) over floors; walls stay free-slip; 0 = free slip everywhere
     (docs/decisions/wall-friction.md)."""
     max_neighbors: Annotated[int, Field(ge=8, le=1024)] = 96
+    lists: Literal["shared", "per-level"] = "per-level"
+    """Neighbour-list build where several levels are present: "per-level" scans one grid per
+    level, each to its pair reach (solver/level_lists.py); "shared" the solver's grid of the
+    coarsest support. The same lists (as sets); one level always uses the shared grid."""
     relax_iterations: Annotated[int, Field(ge=0, le=100)] = 10
     """Position-only projections after split/merge (adaptive methods; 0 = off)."""
     n_levels: Annotated[int, Field(ge=1, le=8)] = 4

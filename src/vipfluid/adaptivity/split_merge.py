@@ -700,7 +700,7 @@ class Adaptivity:
         # strict total order and symmetric, so proposals that meet (mutual nearest
         # neighbours) never conflict, and the result does not depend on the scan order.
         R = ti.static(self.grid.reach)
-        cg = Cells(ox, oy, oz, inv, nx, ny, nz)
+        cg = Cells(ox, oy, oz, inv, nx, ny, nz, 0)
         for i in range(n):
             b = -1
             if self.state[i] == OPEN:
@@ -719,7 +719,7 @@ class Adaptivity:
                   use_support: ti.i32, lmax: ti.i32, n: ti.i32):
         # mutual proposals become pairs; the lower index owns the pair and decides (Alg. 2 l. 6-10)
         R = ti.static(self.grid.reach)
-        cg = Cells(ox, oy, oz, inv, nx, ny, nz)
+        cg = Cells(ox, oy, oz, inv, nx, ny, nz, 0)
         for i in range(n):
             j = self.best[i]
             if j > i and self.state[i] == OPEN:  # noqa: SIM102 - no short-circuit in Taichi: j > i guards best[j]

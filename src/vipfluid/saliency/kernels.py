@@ -131,7 +131,7 @@ def _kernel_temporal(n: ti.i32, support: ti.f32, eps_rho: ti.f32, eps_v: ti.f32,
     arrays need not be reordered. Cells are x-fastest, so the 2 reach + 1 cells of a row are one
     range of slots; rows entirely beyond the support are skipped (as NeighborGrid.build does).
     Gradients: SPH differences with the spiky kernel of radius support * h_i (terms.temporal_raw)."""
-    cg = Cells(ox, oy, oz, inv, nx, ny, nz)
+    cg = Cells(ox, oy, oz, inv, nx, ny, nz, 0)
     for i in range(n):
         p = x_in[i]
         vi = v_in[i]

@@ -51,8 +51,9 @@ def row_gap2(fy: ti.f32, fz: ti.f32, iy: ti.i32, iz: ti.i32, dy: ti.template(), 
     return gy * gy + gz * gz
 
 
-# the grid's cell geometry as kernels take it (origin, 1 / cell size, cells per axis)
-Cells = ti.types.struct(ox=ti.f32, oy=ti.f32, oz=ti.f32, inv=ti.f32, nx=ti.i32, ny=ti.i32, nz=ti.i32)
+# the grid's cell geometry as kernels take it (origin, 1 / cell size, cells per axis, and the
+# first slot of its cells in ``start``: 0, or a level's in level_lists.py's one array of all levels)
+Cells = ti.types.struct(ox=ti.f32, oy=ti.f32, oz=ti.f32, inv=ti.f32, nx=ti.i32, ny=ti.i32, nz=ti.i32, base=ti.i32)
 
 
 @ti.func
@@ -88,7 +89,7 @@ def for_all_in_reach(p, reach, start: ti.template(), cg: ti.template(), R: ti.te
     if ti.static(unroll):
         for dz, dy in ti.static(ti.ndrange((-R, R + 1), (-R, R + 1))):
             if row_gap2(fy, fz, iy, iz, dy, dz, cs) < r2:
-                row = ((iz + dz) * cg.ny + (iy + dy)) * cg.nx
+                row = cg.base + ((iz + dz) * cg.ny + (iy + dy)) * cg.nx
                 for s in range(start[row + xlo], start[row + xhi + 1]):
                     task(s, ret, data)
     else:
@@ -99,7 +100,7 @@ def for_all_in_reach(p, reach, start: ti.template(), cg: ti.template(), R: ti.te
                 cy = iy + dy
                 gy = ti.max(ti.max(cy - fy, fy - (cy + 1)), 0.0) * cs
                 if gy * gy + gz * gz < r2:
-                    row = (cz * cg.ny + cy) * cg.nx
+                    row = cg.base + (cz * cg.ny + cy) * cg.nx
                     for s in range(start[row + xlo], start[row + xhi + 1]):
                         task(s, ret, data)
 
@@ -248,10 +249,7 @@ class NeighborGrid:
         nx, ny, nz = self.dims
         self.overflow[None] = 0
         if active is None:
-            if self._all is None:
-                self._all = ti.field(ti.i32, self.capacity)
-                self._all.fill(1)
-            active = self._all
+            active = self._all_ones()
         if hq is None:
             if self._hq is None:
                 self._hq = ti.field(ti.f32, self.capacity)
@@ -266,6 +264,13 @@ class NeighborGrid:
                       self.wide)
         self._k_max_raw(n, (n + SCAN_BLOCK - 1) // SCAN_BLOCK)
         return int(self.overflow[None])
+
+    def _all_ones(self):
+        """An all-ones i32 mask of the capacity (build() without ``active``)."""
+        if self._all is None:
+            self._all = ti.field(ti.i32, self.capacity)
+            self._all.fill(1)
+        return self._all
 
     @ti.kernel
     def _k_hpow(self, h: ti.template(), n: ti.i32):
@@ -352,7 +357,7 @@ class NeighborGrid:
         R = ti.static(self.reach)
         G = ti.static(self.guard)
         hmax = R / inv
-        cg = Cells(ox, oy, oz, inv, nx, ny, nz)
+        cg = Cells(ox, oy, oz, inv, nx, ny, nz, 0)
         for i in range(n):
             cnt = 0
             if active[i] != 0:

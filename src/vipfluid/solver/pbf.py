@@ -38,6 +38,7 @@ from ..timing import ms_since
 from .boundary import Boundary
 from .forces import DEFAULT_FORCES, NonPressureForce, vec3
 from .grid import NeighborGrid, cell_size_for
+from .level_lists import LevelLists
 from .kernels import (CUBIC, PAIR_EXP, density_pair_ih_q, density_terms_ti, inv_pair_support, pair_terms_ti,
                       spiky_grad_np)
 from .particles import COPY, IGNORE, KEEP, MASS, LevelTable, Particles
@@ -178,6 +179,9 @@ class PBFSolver:
                                  min_cell_size=cell_size_for(float(table.support(lo_l))), guard=3)
         self.levels_present = (lo_l, hi_l)
         self._alloc_lo = lo_l
+        # one grid per level for the lists of a mixed-level state (level_lists.py, NOTES.md §21)
+        self.level_lists = (LevelLists(self.grid, [table.support(L) for L in range(table.n_levels)], c)
+                            if cfg.lists == "per-level" and table.n_levels > 1 else None)
         self.g = np.asarray(cfg.gravity, np.float32)
         self._scorr_n = int(cfg.scorr_n)  # compile-time power
         # the non-pressure forces of the velocity pass, in order (solver/forces.py); add_force
@@ -265,7 +269,7 @@ class PBFSolver:
         n = n_alive
         self._tick("sort")
         # a pending blend needs every particle's density at x, the unsolved ones' too (Alg. 3)
-        max_nbr = self.grid.build(self.xp, p.h, n, self.active if pending is None else None, self.hq, self.ihq)
+        max_nbr = self._build_lists(n, self.active if pending is None else None)
         self._lists_epoch = p.epoch if (self.n_inactive == 0 or pending is not None) else None
         self._tick("neighbours")
         if pending is not None:
@@ -319,6 +323,16 @@ class PBFSolver:
         self._tick("velocity")
         return SubstepStats(dt, it, err_mean, err_max, max_nbr, removed)
 
+    def _build_lists(self, n: int, active) -> int:
+        """Neighbour lists of the n sorted particles (only where ``active`` != 0, default all):
+        per level where several are present and ``cfg.lists`` says so, else the shared grid's."""
+        lo, hi = self.levels_present
+        if self.level_lists is not None and hi > lo:
+            if active is None:
+                active = self.grid._all_ones()
+            return self.level_lists.build(self.xp, self.p.h, self.p.level, n, active, self.hq, self.ihq, lo, hi)
+        return self.grid.build(self.xp, self.p.h, n, active, self.hq, self.ihq)
+
     def measure_density(self, project: bool = True, reuse: bool = False) -> None:
         """Sort, neighbour lists and one density pass at the current positions (x* = x), every
         particle solved: fills ``rho`` (and the lists) for the particles in their new order.
@@ -348,7 +362,7 @@ class PBFSolver:
             for hook in self.reorder_hooks:
                 hook(self.grid.order, n)
             self._reorder(n)
-            self.grid.build(self.xp, p.h, n, None, self.hq, self.ihq)
+            self._build_lists(n, None)
             self._lists_epoch = p.epoch
         self._k_lambda(n, self.table.rest_density, self.s_ref0, self.h0, self.cfg.relaxation, self.b.n_planes,
                        self.b.n_boxes)
