@@ -4,6 +4,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -103,6 +104,11 @@ def test_no_arguments_lists_the_commands():
     # each of these imported Taichi (its banner on stdout) or started it before being refused
     (["--set", "cfl=7"], "scene 'single-dam' [solver]: field 'cfl': Input should be less than or equal to 1 (got 7)"),
     (["--set", "adaptivity.nope=1"], "--set adaptivity: field 'nope': unknown field (got 1)"),
+    (["--method", "vip", "--set", "saliency.alpha=2"],
+     "--set saliency: field 'alpha': Input should be less than or equal to 1 (got 2)"),
+    (["--method", "vip", "--set", "saliency.nope=1"], "--set saliency: field 'nope': unknown field (got 1)"),
+    (["--set", "saliency.alpha=0.5"],
+     "--set saliency.alpha: the saliency model is vip's (vip, vip-tsp); --method hires has none"),
     (["--gaze", "fixed:1,2"], "--gaze: expected fixed:x,y,z with three finite numbers (m), got 'fixed:1,2'"),
 ])
 def test_a_refused_command_prints_its_line_alone(tmp_path, args, line):
@@ -300,3 +306,25 @@ def test_gaze_trace_with_gaps_is_loaded_and_reported(tmp_path, caplog):
                  "--out", str(out2), "--quiet"]) == 0
     assert "no effect with --method lores" in caplog.text
     assert json.loads((out2 / "manifest.json").read_text())["gaze"]["used"] is False
+
+
+def test_saliency_settings_from_set_and_scene_file_reach_the_model_and_the_manifest(tmp_path):
+    """--set saliency.KEY=VALUE (issue 35) over a scene file's [saliency] section: both validated,
+    the model runs with them and the manifest records them."""
+    from vipfluid.scenes import load_scene
+    text = (Path(__file__).resolve().parents[1] / "src/vipfluid/scenes/single-dam.toml").read_text()
+    assert "[saliency]" not in text
+    scene = tmp_path / "dam.toml"
+    scene.write_text(text + '\n[saliency]\nalpha = 0.25\nterm_balance = "raw"\n')
+    assert load_scene(str(scene)).saliency == {"alpha": 0.25, "term_balance": "raw"}
+    out = tmp_path / "run"
+    r = _cli("run", "--scene", str(scene), "--method", "vip", "--n-star", "200", "--frames", "2", "--quiet",
+             "--set", "saliency.alpha=0.5", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    sal = json.loads((out / "manifest.json").read_text())["config"]["saliency"]
+    assert sal["alpha"] == 0.5 and sal["term_balance"] == "raw"      # --set over the file, the file over the default
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text + "\n[saliency]\npercentile = 3\n")
+    r = _cli("run", "--scene", str(bad), "--method", "vip", "--out", str(tmp_path / "o"))
+    assert r.returncode == 2 and "[saliency]: field 'percentile'" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "o").exists()

@@ -79,7 +79,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also write VTK (.vtu + .pvd) snapshots, or (mesh) a splashsurf surface mesh per snapshot "
                         "(mesh/*.ply, *.vtu, surface.pvd; needs pysplashsurf)")
     r.add_argument("--set", type=_kv, action="append", default=[], metavar="KEY=VALUE",
-                   help="override a setting, e.g. --set cfl=0.5, --set adaptivity.persist_coarsen=10, "
+                   help="override a setting, e.g. --set cfl=0.5, --set adaptivity.persist_coarsen=10, --set saliency.alpha=0.5, "
                         "--set render.anisotropic=false (repeatable)")
     r.add_argument("--clock", choices=["model", "wall"], default=None,
                    help="frame clock feeding the PTPE tau (Eq. 11): model (deterministic cost model, default) or wall")
@@ -240,6 +240,14 @@ def _run(args) -> int:
         lh = adapt_set.get("level_hysteresis", 0.5)
         if not isinstance(lh, (int, float)) or isinstance(lh, bool) or not 0 <= lh <= 4:
             raise ConfigError(f"--set adaptivity.level_hysteresis: expected a number of levels in [0, 4], got {lh!r}")
+    sal_set = {k[len("saliency."):]: overrides.pop(k) for k in list(overrides) if k.startswith("saliency.")}
+    if sal_set:
+        from .config import validate
+        from .saliency import SaliencyConfig
+        if method.policy != "vip":
+            raise ConfigError(f"--set saliency.{next(iter(sal_set))}: the saliency model is vip's "
+                              f"(vip, vip-tsp); --method {method.name} has none")
+        validate(SaliencyConfig, {**scene.saliency, **sal_set}, "--set saliency")
     scene.solver_config(**overrides)
     from .temporal import load_temporal
     temporal = load_temporal(args.temporal)
@@ -266,7 +274,7 @@ def _run(args) -> int:
         else:
             sim = Simulation(scene, n_star=n_star, method=args.method, seed=args.seed, arch=args.arch,
                              solver=overrides, gaze=gaze_info["spec"], view_size=(args.width, args.height),
-                             temporal=temporal, adaptivity=adapt_set or None)
+                             temporal=temporal, adaptivity=adapt_set or None, saliency=sal_set or None)
     except BaseException:
         if claimed is not None and not any(claimed.iterdir()):
             claimed.rmdir()     # refused before anything was written: leave no empty folder behind

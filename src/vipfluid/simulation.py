@@ -165,7 +165,8 @@ class Simulation:
         self.last_saliency: dict | None = None
         self.keep_saliency = False      # copy x, r, s each frame (for --view saliency)
         if self.method.adaptive:
-            self._init_adaptive(saliency or {})
+            # the scene's [saliency] section, then the caller's settings
+            self._init_adaptive({**self.scene.saliency, **(saliency or {})})
         self.frame = 0
         self.time = 0.0
         self.initial_mass = self.solver.total_mass()

@@ -122,6 +122,8 @@ class Scene(StrictModel):
     """Overrides of :class:`vipfluid.config.SolverConfig` fields for this scene."""
     temporal: dict = Field(default_factory=dict)
     """Overrides of :class:`vipfluid.temporal.TemporalConfig` fields (vip-tsp, the frame clock)."""
+    saliency: dict = Field(default_factory=dict)
+    """Overrides of :class:`vipfluid.saliency.SaliencyConfig` fields (the vip method's Eq. 1-9)."""
 
     @model_validator(mode="after")
     def _consistent(self):
@@ -137,6 +139,8 @@ class Scene(StrictModel):
                 raise ValueError(f"emitters.{i}.center: {e.center} is not inside the domain")
         # the solver overrides are validated here too, so a typo fails at load time
         validate(SolverConfig, dict(self.solver), f"scene {self.name!r} [solver]")
+        from ..saliency.config import SaliencyConfig
+        validate(SaliencyConfig, dict(self.saliency), f"scene {self.name!r} [saliency]")
         return self
 
     @property
