@@ -204,7 +204,7 @@ class LevelLists:
                 near = self.b_near[(bz * self.b_dims[1] + by) * self.b_dims[0] + bx]
                 ret = ti.Struct(i=i, p=pos[i], hi=hi_, hqi=hq[i], ihqi=ihq[i], ri2=0.0, cnt=0)
                 for L in range(lo, hi + 1):
-                    if (near >> L) & 1 == 0:
+                    if ((near >> L) & 1) == 0:   # level L absent around i
                         continue
                     hL = self.g_h[L]
                     # the farthest a level-L particle reaches i (a margin over the exact pair test)
@@ -218,7 +218,7 @@ class LevelLists:
                     if li <= L:     # reach <= h_L: two cells of h_L/2, rows unrolled
                         for_all_in_reach(ret.p, r, self.start, self._cells(L), 2, True, self._pair, ret, ())
                     else:           # a finer level's cells, up to `guard` a side: runtime rows
-                        # (81 unrolled ones compile for tens of seconds)
+                        # (81 unrolled ones compile for tens of seconds; no faster at run time)
                         for_all_in_reach(ret.p, r, self.start, self._cells(L), ti.static(self.guard), False,
                                          self._pair, ret, ())
                 cnt = ret.cnt
