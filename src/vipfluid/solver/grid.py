@@ -105,6 +105,18 @@ def for_all_in_reach(p, reach, start: ti.template(), cg: ti.template(), R: ti.te
                         task(s, ret, data)
 
 
+@ti.kernel
+def scatter_serial(key: ti.template(), cursor: ti.template(), order: ti.template(), n: ti.i32):
+    """The counting sort's scatter, in particle order (the same order whatever the threads):
+    ``order[cursor[key[i]]++] = i``, cursors starting at each key's first slot."""
+    ti.loop_config(serialize=True)
+    for i in range(n):
+        k = key[i]
+        d = cursor[k]
+        cursor[k] = d + 1
+        order[d] = i
+
+
 @ti.data_oriented
 class NeighborGrid:
     def __init__(self, lo, hi, cell_size: float, capacity: int, max_neighbors: int, reach: int = 2,
@@ -212,14 +224,8 @@ class NeighborGrid:
         for i in range(m):
             self.cursor[i] = self.start[i]
 
-    @ti.kernel
-    def _k_scatter_serial(self, n: ti.i32):
-        ti.loop_config(serialize=True)
-        for i in range(n):
-            c = self.cell[i]
-            d = self.cursor[c]
-            self.cursor[c] = d + 1
-            self.order[d] = i
+    def _k_scatter_serial(self, n: int) -> None:
+        scatter_serial(self.cell, self.cursor, self.order, n)
 
     @ti.kernel
     def _k_scatter_atomic(self, n: ti.i32):
@@ -409,4 +415,5 @@ def cell_size_for(h_max: float) -> float:
     return float(h_max) * (1.0 + 1e-6)
 
 
-__all__ = ["Cells", "NeighborGrid", "for_all_in_reach", "for_all_neighbors", "brute_force_neighbors", "cell_size_for", "math"]
+__all__ = ["Cells", "NeighborGrid", "for_all_in_reach", "for_all_neighbors", "brute_force_neighbors", "cell_size_for", "math",
+           "scatter_serial"]

@@ -16,7 +16,7 @@ writes the lists (particle indices) into the NeighborGrid's ``nbr`` / ``n_nbr``.
 import numpy as np
 import taichi as ti
 
-from .grid import Cells, NeighborGrid, cell_size_for, for_all_in_reach
+from .grid import Cells, NeighborGrid, cell_size_for, for_all_in_reach, scatter_serial
 from .kernels import PAIR_EXP
 from .scan import BlockScan
 
@@ -32,7 +32,6 @@ class LevelLists:
         sup = [float(s) for s in supports]
         if len(sup) > MAX_LEVELS:
             raise ValueError(f"at most {MAX_LEVELS} levels")
-        self.n_levels = len(sup)
         # guard cells per side: the farthest a coarse particle reaches into the finest level's
         # cells, 2 (h_max/h_min)^(1-a) cells of h_min/2 (3.25 at four levels: 4)
         self.guard = max(2, int(np.ceil(2.0 * (max(sup) / min(sup)) ** (1.0 - PAIR_EXP) * (1 + 1e-4))))
@@ -97,7 +96,7 @@ class LevelLists:
         bo, bd = self.b_o, self.b_dims
         self._k_blocks(pos, level, n, bo[0], bo[1], bo[2], self.b_inv, bd[0], bd[1], bd[2])
         self._scan.run(self.n_keys + 1)
-        self._k_scatter(pos, h, hq, ihq, n)
+        self._scatter(pos, h, hq, ihq, n)
         self._k_build(pos, h, level, hq, ihq, active, n, int(lo), int(hi))
         g._k_max_raw(n, (n + 1023) // 1024)
         return int(g.overflow[None])
@@ -147,17 +146,19 @@ class LevelLists:
                         m |= self.b_mask[(cz * ny + cy) * nx + cx]
             self.b_near[b] = m
 
+    def _scatter(self, pos, h, hq, ihq, n: int) -> None:
+        # serial: a slot order (and so every list's order) that does not depend on the threads
+        self._k_cursor()
+        scatter_serial(self.key, self.cursor, self.slot_of, n)
+        self._k_gather(pos, h, hq, ihq, n)
+
     @ti.kernel
-    def _k_scatter(self, pos: ti.template(), h: ti.template(), hq: ti.template(), ihq: ti.template(), n: ti.i32):
+    def _k_cursor(self):
         for c in range(self.n_keys + 1):
             self.cursor[c] = self.start[c]
-        # serial: a slot order (and so every list's order) that does not depend on the threads
-        ti.loop_config(serialize=True)
-        for i in range(n):
-            k = self.key[i]
-            s = self.cursor[k]
-            self.cursor[k] = s + 1
-            self.slot_of[s] = i
+
+    @ti.kernel
+    def _k_gather(self, pos: ti.template(), h: ti.template(), hq: ti.template(), ihq: ti.template(), n: ti.i32):
         for s in range(n):
             i = self.slot_of[s]
             self.sx[s] = pos[i]
