@@ -179,9 +179,12 @@ class PBFSolver:
                                  min_cell_size=cell_size_for(float(table.support(lo_l))), guard=3)
         self.levels_present = (lo_l, hi_l)
         self._alloc_lo = lo_l
-        # one grid per level for the lists of a mixed-level state (level_lists.py, NOTES.md §21)
+        # one grid per level for the lists of a run whose levels may mix (level_lists.py, NOTES.md
+        # §21), used while one level is present too: an adaptive solver compiles one list build
+        # (docs/decisions/test-suite-time.md); a one-level method (HiRes, LoRes) keeps the shared
+        # grid's
         self.level_lists = (LevelLists(self.grid, [table.support(L) for L in range(table.n_levels)], c)
-                            if cfg.lists == "per-level" and table.n_levels > 1 else None)
+                            if cfg.lists == "per-level" and hi_l > lo_l else None)
         self.g = np.asarray(cfg.gravity, np.float32)
         self._scorr_n = int(cfg.scorr_n)  # compile-time power
         # the non-pressure forces of the velocity pass, in order (solver/forces.py); add_force
@@ -325,9 +328,9 @@ class PBFSolver:
 
     def _build_lists(self, n: int, active) -> int:
         """Neighbour lists of the n sorted particles (only where ``active`` != 0, default all):
-        per level where several are present and ``cfg.lists`` says so, else the shared grid's."""
+        per level where the run's levels may mix and ``cfg.lists`` says so, else the shared grid's."""
         lo, hi = self.levels_present
-        if self.level_lists is not None and hi > lo:
+        if self.level_lists is not None:
             if active is None:
                 active = self.grid._all_ones()
             return self.level_lists.build(self.xp, self.p.h, self.p.level, n, active, self.hq, self.ihq, lo, hi)
