@@ -4,9 +4,10 @@
 
 Re-runs only the Table 1 part of one vip job (the HiRes checkpoint converted into vip's particles,
 ``compare_after`` frames, rendered and scored in the reference's masks, :func:`vipfluid.eval.job.
-compare`) with the saliency override of ``--reading``: ``default`` (the model's, to check that it
-reproduces the published row), ``raw`` (term_balance "raw": Eq. 1 on the raw terms) or ``a13``
-(α = 1/3). Writes compare.png under ``--out``; prints PSNR@fovea / salient / overall, SSIM-static
+compare`) with the saliency override of ``--reading``: ``default`` (today's model,
+docs/decisions/saliency-absolute.md), ``relative`` (the reading before issue 35, with which the
+published rows were made; the split/merge settings of the run are today's), ``raw`` (that reading
+with Eq. 1 on the raw terms) or ``a13`` (that reading with α = 1/3). Writes compare.png under ``--out``; prints PSNR@fovea / salient / overall, SSIM-static
 and the particles at the compared frame. The run from the initial state (Table 2) is not redone.
 Not part of the evaluation (docs/results/eval-paper/README.md quotes it)."""
 from __future__ import annotations
@@ -16,7 +17,11 @@ import json
 import time
 from pathlib import Path
 
-READINGS = {"default": {}, "raw": {"term_balance": "raw"}, "a13": {"alpha": 1.0 / 3.0}}
+# the saliency readings before issue 35 (docs/decisions/saliency-absolute.md has today's default)
+RELATIVE = {"term_balance": "per_term", "normalisation": "running_percentile", "acuity": "display",
+            "velocity_term": "relative", "manifold_occlusion": False}
+READINGS = {"default": {}, "relative": RELATIVE, "raw": {**RELATIVE, "term_balance": "raw"},
+            "a13": {**RELATIVE, "alpha": 1.0 / 3.0}}
 
 
 def main(argv=None) -> int:

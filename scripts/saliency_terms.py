@@ -28,12 +28,16 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=60)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--alpha", type=float, default=None, help="Eq. 1's α (default: the model's, 2/3)")
-    ap.add_argument("--term-balance", choices=["per_term", "raw"], default=None,
-                    help="saliency term_balance (default: the model's, per_term)")
+    ap.add_argument("--term-balance", choices=["fixed", "per_term", "raw"], default=None,
+                    help="saliency term_balance (default: the model's)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="another saliency setting, e.g. --set normalisation=running_percentile (repeatable)")
     a = ap.parse_args(argv)
+    from vipfluid.cli import _kv
+    sal = {k: v for k, v in (("alpha", a.alpha), ("term_balance", a.term_balance)) if v is not None}
+    sal.update(_kv(item) for item in a.set)
     sim = Simulation(a.scene, n_star=a.n_star, method="vip", seed=a.seed, gaze="center", view_size=(960, 540),
-                     saliency={k: v for k, v in (("alpha", a.alpha), ("term_balance", a.term_balance))
-                               if v is not None})
+                     saliency=sal)
     for _ in range(a.frames):
         sim.step()
     # one fresh evaluation on the particles as they are now (the model's per-particle fields are

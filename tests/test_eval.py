@@ -231,7 +231,7 @@ def test_a_saliency_override_in_the_job_spec_reaches_table1s_comparison(quick, t
     spec = json.loads((d / "spec.json").read_text())
     assert "saliency" not in spec
     published = json.loads((d / "result.json").read_text())
-    assert published["compare_saliency"]["term_balance"] == "per_term"
+    assert published["compare_saliency"]["term_balance"] == "fixed"          # the default (saliency-absolute.md)
     fov = json.loads((job_dir(out, cfg.scenes[0], cfg.n_stars[0], 0, "fovfluid") / "result.json").read_text())
     assert fov["compare_saliency"] is None                     # FovFluid's targets use no saliency
     assert "saliency" in job.make_spec(cfg, "single-dam", 500, 0, "vip", tmp_path, d, saliency={"alpha": 0.0})

@@ -34,11 +34,31 @@ def test_adaptive_methods_run_and_conserve_mass(method):
 def test_fovea_policy_two_levels_with_hysteresis():
     eye = np.zeros(3)
     g = np.array([0.0, 0.0, -1.0])
-    x = np.array([[0, 0, -1.0], [np.tan(np.radians(10)), 0, -1.0], [np.tan(np.radians(10)), 0, -1.0],
+    x = np.array([[0, 0, -1.0], [np.tan(np.radians(10.5)), 0, -1.0], [np.tan(np.radians(10.5)), 0, -1.0],
                   [1.0, 0, -1.0]])
     level = np.array([3, 3, 0, 0])
-    t = fovea_levels_np(x, level, eye, g, fovea_deg=7.5, band_deg=5.0, n_levels=4)
+    t = fovea_levels_np(x, level, eye, g, fovea_deg=7.5, band_deg=5.0, n_levels=4, band="keep")
     assert t.tolist() == [0, 3, 0, 3]    # inside, band (keeps coarse), band (keeps fine), outside
+    # graded (the default): the band's first half at level 1, its second at 2, a finer particle kept
+    x2 = np.array([[np.tan(np.radians(a)), 0, -1.0] for a in (5.0, 8.0, 11.0, 11.0, 13.0)])
+    t = fovea_levels_np(x2, np.array([3, 3, 3, 0, 0]), eye, g, fovea_deg=7.5, band_deg=5.0, n_levels=4)
+    assert t.tolist() == [0, 1, 2, 0, 3]
+    # the kernel agrees, and the gaze lead reads the fovea where a particle will be in 0.1 s
+    import taichi as ti
+
+    from vipfluid.saliency.fovea import fovea_levels
+    xs = np.concatenate([x, x2])
+    lv = np.concatenate([level, [3, 3, 3, 0, 0]]).astype(np.int32)
+    v = np.zeros_like(xs)
+    v[-1] = [-np.tan(np.radians(13.0)) / 0.1, 0, 0]          # at the gaze 0.1 s from now
+    fx, fv = ti.Vector.field(3, ti.f32, len(xs)), ti.Vector.field(3, ti.f32, len(xs))
+    fl, ft = ti.field(ti.i32, len(xs)), ti.field(ti.i32, len(xs))
+    fx.from_numpy(xs.astype(np.float32)); fv.from_numpy(v.astype(np.float32)); fl.from_numpy(lv)
+    fovea_levels(len(xs), fx, fl, ft, eye, g, 7.5, 5.0, 4, v=fv, lead=0.0)
+    assert ft.to_numpy().tolist() == [0, 2, 0, 3, 0, 1, 2, 0, 3]     # 10.5 deg: the band's second half
+    fovea_levels(len(xs), fx, fl, ft, eye, g, 7.5, 5.0, 4, v=fv, lead=0.1)
+    assert ft.to_numpy()[-1] == 0
+    assert fovea_levels_np(xs, lv, eye, g, 7.5, 5.0, 4, v=v, lead=0.1).tolist() == ft.to_numpy().tolist()
 
 
 def test_bad_gaze_spec():

@@ -102,13 +102,13 @@ def test_uniform_rest_lattice_reads_rest_density():
         assert np.abs(rho).max() <= 0.005, (L, rho.min(), rho.max())
 
 
-@pytest.mark.parametrize("la,lb", [(0, 1), (1, 2), (2, 3)])
+@pytest.mark.parametrize("la,lb", [(0, 1), pytest.param(1, 2, marks=pytest.mark.slow), pytest.param(2, 3, marks=pytest.mark.slow)])
 def test_one_level_interface_reads_rest_density(la, lb):
     rho, _, _ = _lattice_density(la, lb)
     assert np.abs(rho).max() <= 0.01, (rho.min(), rho.max())
 
 
-@pytest.mark.parametrize("la,lb,floor", [(0, 2, -0.025), (0, 3, -0.04)])
+@pytest.mark.parametrize("la,lb,floor", [pytest.param(0, 2, -0.025, marks=pytest.mark.slow), (0, 3, -0.04)])
 def test_wider_interfaces_never_over_read(la, lb, floor):
     """Two and three levels apart (which the churn gate does not let neighbours be) the
     quadrature of coarse samples under a fine kernel under-reads by up to 2-4 %; what matters
@@ -258,6 +258,7 @@ def test_split_waits_for_persistent_target_and_takes_one_level():
     assert sorted(p.numpy()["level"].tolist()) == [2, 2]
 
 
+@pytest.mark.slow   # not one of the physics checks the brief names (docs/decisions/test-suite-time.md)
 def test_no_reversal_within_the_guard_and_cascade_after_its_guard():
     p, ad = _pair([3], persist_refine=0, persist_coarsen=0, change_guard_frames=10, cascade_guard_frames=2,
                   alternate=False, merge_guard_frames=0)
@@ -270,6 +271,15 @@ def test_no_reversal_within_the_guard_and_cascade_after_its_guard():
             merged_at = f
             break
     assert merged_at is not None and merged_at > 10
+    # a split after that merge: at once by default (refinement is prompt), after its own guard if set
+    for guard, want in ((0, 1), (5, 6)):
+        p, ad = _pair([3], persist_refine=0, persist_coarsen=0, change_guard_frames=0, split_guard_frames=guard,
+                      cascade_guard_frames=0, alternate=False, merge_guard_frames=0)
+        ad.update(np.full(p.n, 2, np.int32), p.n)                  # split 3 -> 2
+        ad.update(np.full(p.n, 3, np.int32), p.n)                  # merge 2 -> 3
+        assert p.n == 1
+        f = next((k for k in range(1, 10) if ad.update(np.full(p.n, 2, np.int32), p.n)["splits"]), None)
+        assert f == want, (guard, f)
     # the same way again: 3 -> 2 at once, then 2 -> 1 only after the cascade guard
     p, ad = _pair([3], persist_refine=0, cascade_guard_frames=2, alternate=False)
     levels = []
@@ -303,6 +313,7 @@ def _wide_pairs(d):
     return int(np.sum(_pair_level_gaps(d) > 1))
 
 
+@pytest.mark.slow   # not one of the physics checks the brief names (docs/decisions/test-suite-time.md)
 def test_level_gap_keeps_neighbours_within_one_level():
     """Events do not open a gap of two levels between listed neighbours; the flow can still
     carry fine material next to coarse. Measured (single-dam, n* = 2000, frames 20-120): 0.7-2.7 %
@@ -329,6 +340,7 @@ def test_level_gap_keeps_neighbours_within_one_level():
 
 
 @pytest.mark.parametrize("balance", [True, False])
+@pytest.mark.slow   # not one of the physics checks the brief names (docs/decisions/test-suite-time.md)
 def test_balance_splits_a_particle_next_to_one_two_levels_finer(balance):
     """What flow does (level 0 against level 2, as a jet carries fine material into a coarse
     pool): with the 2:1 balance the coarse side of the interface splits one level at the next

@@ -104,23 +104,32 @@ def test_gamma_d_is_distance_over_image_plane_intersection():
         assert g == pytest.approx(np.linalg.norm(c) / np.linalg.norm(hit - np.asarray(CAM.eye)))
 
 
+DISPLAY = SaliencyConfig(acuity="display")     # e(.) as the ratio floor / MAR(θ), the display's floor
+
+
 def test_f_a_higher_at_the_gaze_than_30_degrees_away(env):
     x = [_at(PLANE, 0.0), _at(PLANE, 30.0)]
-    out, _, gaze = _run(env, x, gaze_point=_at(PLANE, 0.0))
+    out, _, gaze = _run(env, x, gaze_point=_at(PLANE, 0.0), cfg=DISPLAY)
     assert out["f_a"][0] == pytest.approx(1.0)
     floor = T.mar_floor_deg(CAM.focal_px, 1 / 48)
     assert out["f_a"][1] == pytest.approx(floor / (1 / 48 + 0.0275 * 30), rel=1e-4)
     assert out["f_a"][0] > out["f_a"][1]
     assert out["gamma_d"] == pytest.approx([1.0, 1.0], rel=1e-5)
     # without the display limit (a 160 x 120 image has 0.45 deg pixels) the eye's own fall-off
-    eye, _, _ = _run(env, x, gaze_point=_at(PLANE, 0.0), cfg=SaliencyConfig(display_limited=False))
+    eye, _, _ = _run(env, x, gaze_point=_at(PLANE, 0.0), cfg=SaliencyConfig(display_limited=False, acuity="display"))
     assert eye["f_a"][0] == pytest.approx(1.0)
     assert eye["f_a"][1] == pytest.approx((1 / 48) / (1 / 48 + 0.0275 * 30), rel=1e-4)
+    # the default plateau (saliency-absolute.md): e = 1 over the 7.5 deg foveated area, MAR(7.5) / MAR(θ)
+    # beyond it, here above the display's 0.45 deg pixels
+    fov, _, _ = _run(env, [_at(PLANE, 7.0), _at(PLANE, 30.0)], gaze_point=_at(PLANE, 0.0),
+                     cfg=SaliencyConfig(display_limited=False, acuity="fovea"))
+    assert fov["f_a"][0] == pytest.approx(1.0, rel=1e-5)          # 7 deg: inside the fovea
+    assert fov["f_a"][1] == pytest.approx((1 / 48 + 0.0275 * 7.5) / (1 / 48 + 0.0275 * 30), rel=1e-4)
 
 
 def test_f_a_higher_near_than_far(env):
     x = [_at(1.25, 25.0), _at(5.0, 25.0), _at(2.5, 25.0)]
-    out, _, _ = _run(env, x, gaze_point=_at(PLANE, 0.0))
+    out, _, _ = _run(env, x, gaze_point=_at(PLANE, 0.0), cfg=DISPLAY)
     np.testing.assert_allclose(out["gamma_d"], [0.5, 2.0, 1.0], rtol=1e-5)
     e25 = T.relative_acuity(25.0, 1 / 48, 0.0275, T.mar_floor_deg(CAM.focal_px, 1 / 48))
     np.testing.assert_allclose(out["f_a"], np.clip(e25 / np.array([0.5, 2.0, 1.0]), 0, 1), rtol=1e-4)
@@ -166,11 +175,16 @@ def test_f_m_is_divided_by_gamma_d(env):
     x0 = _at(PLANE, 0.0) + [0.5 / CAM.focal_px * PLANE, 0, 0]
     d = x0 - np.asarray(CAM.eye)
     x = [np.asarray(CAM.eye) + 0.5 * d, np.asarray(CAM.eye) + 2.0 * d]   # same pixel, near and far
-    out, _, _ = _run(env, x, depth=depth, normal=normal)
+    out, _, _ = _run(env, x, depth=depth, normal=normal, cfg=SaliencyConfig(manifold_occlusion=False))
     g = np.array([T.normal_gradient(normal, 80, 60, int(r)) for r in
                   T.manifold_radius_px([0.01, 0.01], [1.25, 5.0], CAM.focal_px, 5.0, 32)])
     np.testing.assert_allclose(out["f_m"], g / np.array([0.5, 2.0]), rtol=1e-4)
     assert out["f_m"][0] > out["f_m"][1] > 0
+    # the default fades f_m with the fluid in front (saliency-absolute.md): the near particle is in
+    # front of the surface (d = 0, unchanged), the far one 2.5 m behind it (f_m -> 0)
+    occ, _, _ = _run(env, x, depth=depth, normal=normal)
+    np.testing.assert_allclose(occ["f_m"], out["f_m"] * np.exp(-occ["thickness"] / (2 * TABLE.r_star)), rtol=1e-4)
+    assert occ["f_m"][0] == pytest.approx(out["f_m"][0]) and occ["f_m"][1] < 1e-6 < out["f_m"][1]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -184,11 +198,14 @@ def _shear(x, k=5.0):
     return v
 
 
+REL_V = SaliencyConfig(velocity_term="relative")
+
+
 def test_f_T_higher_with_shear_than_uniform_velocity(env):
     x = _lattice(*BLOCK)
     c = np.argmin(np.linalg.norm(x - 0.5 - [0.01, 0.01, 0.01], axis=1))      # an interior particle
-    uni, _, _ = _run(env, x, v=np.tile([1.0, 0.0, 0.0], (len(x), 1)))
-    she, _, _ = _run(env, x, v=_shear(x))
+    uni, _, _ = _run(env, x, v=np.tile([1.0, 0.0, 0.0], (len(x), 1)), cfg=REL_V)
+    she, _, _ = _run(env, x, v=_shear(x), cfg=REL_V)
     assert uni["f_T_raw"][c] == 0.0           # uniform v and ρ: the difference estimates vanish
     assert she["f_T_raw"][c] > 0.05
     # the interior velocity gradient is the shear rate, ∂v_x/∂y = 5 1/s (SPH estimate within 30 %)
@@ -201,6 +218,18 @@ def test_f_T_higher_with_shear_than_uniform_velocity(env):
     np.testing.assert_allclose(she["f_T_raw"], raw, rtol=2e-4, atol=1e-6)
     # no G-buffer: d = 0, γ = 5
     np.testing.assert_allclose(she["f_T"], she["f_T_raw"] / 5.0, rtol=1e-6)
+    # the frame reading (the default, saliency-absolute.md): ||∇v|| over one frame, whatever the speed;
+    # the relative one divides by the particle's own speed, so the same shear carried at 5 m/s reads lower
+    fast = _shear(x) + [5.0, 0.0, 0.0]
+    fr, _, _ = _run(env, x, v=_shear(x))
+    fr_fast, _, _ = _run(env, x, v=fast)
+    rel_fast, _, _ = _run(env, x, v=fast, cfg=REL_V)
+    assert 3.5 < fr["f_T_raw"][c] * 60.0 < 6.5                  # 5 1/s times 1/60 s
+    assert fr_fast["f_T_raw"][c] == pytest.approx(fr["f_T_raw"][c], rel=1e-4)
+    assert rel_fast["f_T_raw"][c] < 0.2 * she["f_T_raw"][c]
+    np.testing.assert_allclose(fr["f_T_raw"], T.temporal_raw(x, _shear(x), np.full(len(x), TABLE.mass(0)),
+                               np.full(len(x), 1000.0), np.full(len(x), h), length=h, velocity_time=1 / 60),
+                               rtol=2e-4, atol=1e-6)
 
 
 def test_f_T_trimmed_more_for_thick_fluid(env):
@@ -228,9 +257,9 @@ def test_temporal_kernel_equals_twin_mixed_levels(env, rng):
     rho = rng.uniform(600, 1100, n)
     out, _, _ = _run(env, x, v=v, level=lv, rho=rho)
     raw = T.temporal_raw(x, v, TABLE.mass(lv), rho.astype(np.float32), TABLE.support(lv), length=TABLE.support(0),
-                         rho_floor=TABLE.rest_density)
+                         rho_floor=TABLE.rest_density, velocity_time=1 / 60)
     np.testing.assert_allclose(out["f_T_raw"], raw, rtol=1e-3, atol=1e-5)
-    out, _, _ = _run(env, x, v=v, level=lv, rho=rho, cfg=SaliencyConfig(density_term="raw"))
+    out, _, _ = _run(env, x, v=v, level=lv, rho=rho, cfg=SaliencyConfig(density_term="raw", velocity_term="relative"))
     raw = T.temporal_raw(x, v, TABLE.mass(lv), rho.astype(np.float32), TABLE.support(lv), length=TABLE.support(0))
     np.testing.assert_allclose(out["f_T_raw"], raw, rtol=1e-3, atol=1e-5)
 
@@ -264,16 +293,35 @@ def test_spatial_kernel_equals_twin(env, rng):
     depth[hole] = FAR
     nrm[hole] = 0.0
     gp = (0.45, 0.55, 0.6)
-    out, _, gaze = _run(env, x, level=lv, depth=depth, normal=nrm, gaze_point=gp)
-    floor = T.mar_floor_deg(CAM.focal_px, 1 / 48)
-    fa, fm, d, gd = T.spatial_features(CAM.uniforms(), CAM.focal_px, x, TABLE.radius(lv), gaze.eye, gaze.direction,
-                                       PLANE, 1 / 48, 0.0275, floor, depth, nrm.astype(np.float32))
-    np.testing.assert_allclose(out["f_a"], fa, rtol=1e-4, atol=1e-6)
-    np.testing.assert_allclose(out["gamma_d"], gd, rtol=1e-5)
-    np.testing.assert_allclose(out["thickness"], d, rtol=1e-4, atol=1e-5)
-    close = np.isclose(out["f_m"], fm, rtol=1e-4, atol=1e-5)
-    assert close.mean() > 0.99, np.nonzero(~close)     # rare pixel-rounding ties only
-    assert (fm > 0).sum() > n // 2
+    v = rng.normal(0, 1.0, (n, 3))
+    # Eq. 3-5 as printed (the ratio e(.), no occlusion of f_m), then the defaults: e(.) in levels over
+    # the 7.5 deg plateau, f_m fading with the fluid in front, the gaze read 0.1 s ahead too
+    for cfg, kw in ((SaliencyConfig(acuity="display", manifold_occlusion=False), {}),
+                    (SaliencyConfig(), {"n_levels": 4, "occlusion": 0.5 / TABLE.r_star, "lead": 0.1})):
+        P, rho_f, gb, model = env
+        model.cfg = cfg
+        model.reset()
+        P.set(x, v, lv, TABLE)
+        rho_f.from_numpy(np.full(CAP, 1000.0, np.float32))
+        gb.depth.from_numpy(depth)
+        gb.normal.from_numpy(nrm.astype(np.float32))
+        gaze = FixedGaze(gp, CAM).sample(0.0)
+        model.compute(P, n, rho_f, gb, CAM, gaze, lead=kw.get("lead", 0.0))
+        out = model.numpy(n)
+        model.cfg = SaliencyConfig()
+        floor = T.mar_floor_deg(CAM.focal_px, 1 / 48)
+        if kw:
+            floor = max(floor, T.fovea_mar_deg(1 / 48, 0.0275, 7.5))
+        fa, fm, d, gd = T.spatial_features(CAM.uniforms(), CAM.focal_px, x, TABLE.radius(lv), gaze.eye,
+                                           gaze.direction, PLANE, 1 / 48, 0.0275, floor, depth, nrm.astype(np.float32),
+                                           v=v, **kw)
+        np.testing.assert_allclose(out["f_a"], fa, rtol=1e-4, atol=1e-5)
+        np.testing.assert_allclose(out["gamma_d"], gd, rtol=1e-5)
+        np.testing.assert_allclose(out["thickness"], d, rtol=1e-4, atol=1e-5)
+        close = np.isclose(out["f_m"], fm, rtol=1e-4, atol=1e-5)
+        assert close.mean() > 0.99, np.nonzero(~close)     # rare pixel-rounding ties only
+        assert (fm > 0).sum() > n // 4
+        assert 0 < (fa == 1).sum() < n
 
 
 # ----------------------------------------------------------------------------------------------
@@ -307,12 +355,62 @@ def test_normalise_kernel_equals_twin(env, rng):
     assert T.percentile_from_hist(hist, float(F.max()), 0.95) == pytest.approx(np.quantile(F, 0.95), rel=0.02)
 
 
-def test_combination_and_statistics(env):
+REL = {"term_balance": "per_term", "normalisation": "running_percentile"}
+
+
+def test_absolute_reading_does_not_depend_on_the_rest_of_the_frame(env):
+    """The default reading (saliency-absolute.md): F = (1 - α) f_S + α f_T / T_ref and
+    s = clamp(F / (1 - α), 0, 1): a particle's s is its own, whatever the other particles do; the
+    relative reading moves it when a salient block joins the frame."""
     x = _lattice(*BLOCK)
     z_eye = np.asarray(CAM.eye)[2] - x[:, 2]
     depth, normal, _, _ = _crease_normals(80)
     depth[:] = z_eye.min() - TABLE.r_star
-    out, st, _ = _run(env, x, v=_shear(x), depth=depth, normal=normal)
+    v = 0.2 * _shear(x)
+    cfg = SaliencyConfig()
+    out, st, _ = _run(env, x, v=v, depth=depth, normal=normal)
+    a = cfg.alpha
+    assert st["scale"] == pytest.approx(1 - a) and st["w_t"] == pytest.approx(a / cfg.temporal_scale)
+    np.testing.assert_allclose(out["F"], (1 - a) * (out["f_a"] + out["f_m"] / cfg.manifold_scale)
+                               + a / cfg.temporal_scale * out["f_T"], rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(out["s"], np.clip(out["F"] / (1 - a), 0, 1), rtol=1e-5, atol=1e-6)
+    assert out["s"].min() > 0.0 and out["s"].max() <= 1.0
+    # a second, violently sheared block far from the first joins the frame
+    far = x + [0.0, 0.0, -0.3]
+    both = np.concatenate([x, far])
+    vb = np.concatenate([v, 40.0 * _shear(far)])
+    out2, _, _ = _run(env, both, v=vb, depth=depth, normal=normal)
+    n = len(x)
+    np.testing.assert_allclose(out2["s"][:n], out["s"], rtol=1e-3, atol=1e-5)    # (f32 sums in another order)
+    rel, _, _ = _run(env, x, v=v, depth=depth, normal=normal, cfg=SaliencyConfig(**REL))
+    rel2, _, _ = _run(env, both, v=vb, depth=depth, normal=normal, cfg=SaliencyConfig(**REL))
+    assert np.abs(rel2["s"][:n] - rel["s"]).max() > 0.1
+
+
+def test_absolute_reading_puts_the_fovea_at_level_0(env):
+    """With no other feature, a particle at the gaze on Π, or anywhere in the 7.5 deg fovea, has
+    s = f_a = 1 (level 0); outside it e(.) is read in levels, s = 1 - (3/N) log2(MAR(θ) / MAR(7.5)):
+    the level whose radius grows as the MAR (Eq. 9-10). The ratio reading keeps 30 deg at level 2."""
+    pts = [_at(PLANE, 0.0), _at(PLANE, 5.0), _at(PLANE, 7.4), _at(PLANE, 10.0), _at(PLANE, 13.0), _at(PLANE, 30.0)]
+    mar = lambda t: 1 / 48 + 0.0275 * t   # noqa: E731
+    out, _, _ = _run(env, pts, gaze_point=_at(PLANE, 0.0), cfg=SaliencyConfig(display_limited=False))
+    want = [1.0, 1.0, 1.0, 1 - 0.75 * math.log2(mar(10) / mar(7.5)), 1 - 0.75 * math.log2(mar(13) / mar(7.5)), 0.0]
+    np.testing.assert_allclose(out["s"], want, rtol=1e-4, atol=1e-6)
+    np.testing.assert_array_equal(out["level"], [0, 0, 0, 1, 2, 3])
+    np.testing.assert_allclose(T.acuity_in_levels(T.relative_acuity([10.0, 13.0], 1 / 48, 0.0275, mar(7.5)), 4),
+                               want[3:5], rtol=1e-5)
+    ratio, _, _ = _run(env, pts, gaze_point=_at(PLANE, 0.0), cfg=SaliencyConfig(display_limited=False, acuity="fovea"))
+    assert ratio["s"][-1] == pytest.approx(mar(7.5) / mar(30), rel=1e-4) and ratio["level"][-1] == 2
+
+
+def test_combination_and_statistics_relative_reading(env):
+    """The relative reading (saliency-term-balance.md, saliency-normalisation.md): each term over its
+    own running percentile, s over the percentile of F."""
+    x = _lattice(*BLOCK)
+    z_eye = np.asarray(CAM.eye)[2] - x[:, 2]
+    depth, normal, _, _ = _crease_normals(80)
+    depth[:] = z_eye.min() - TABLE.r_star
+    out, st, _ = _run(env, x, v=_shear(x), depth=depth, normal=normal, cfg=SaliencyConfig(**REL))
     a = 2 / 3
     # per-term balance (saliency-term-balance.md): each term over its own percentile
     q = SaliencyConfig().percentile
@@ -320,7 +418,7 @@ def test_combination_and_statistics(env):
     s_s, s_t = np.quantile(f_s, q), np.quantile(f_t, q)
     assert st["w_s"] == pytest.approx((1 - a) / s_s, rel=0.02) and st["w_t"] == pytest.approx(a / s_t, rel=0.02)
     np.testing.assert_allclose(out["F"], st["w_s"] * f_s + st["w_t"] * f_t, rtol=1e-5, atol=1e-7)
-    raw, _, _ = _run(env, x, v=_shear(x), depth=depth, normal=normal, cfg=SaliencyConfig(term_balance="raw"))
+    raw, _, _ = _run(env, x, v=_shear(x), depth=depth, normal=normal, cfg=SaliencyConfig(**{**REL, "term_balance": "raw"}))
     np.testing.assert_allclose(raw["F"], (1 - a) * (raw["f_a"] + raw["f_m"]) + a * raw["f_T"], rtol=1e-5, atol=1e-7)
     assert st["frame_scale"] == pytest.approx(np.quantile(out["F"], q), rel=0.02)
     np.testing.assert_allclose(out["s"], np.clip(out["F"] / st["scale"], 0, 1), rtol=1e-5, atol=1e-6)
@@ -332,12 +430,12 @@ def test_combination_and_statistics(env):
     assert st["f_T_mean"] == pytest.approx(out["f_T"].mean(), rel=1e-4)
     assert st["nonfinite"] == 0 and st["n"] == len(x)
     # α = 0 and α = 1 give the spatial-only and temporal-only maps (paper Fig. 4 a, d)
-    sp, _, _ = _run(env, x, v=_shear(x), depth=depth, normal=normal, cfg=SaliencyConfig(alpha=0.0))
+    sp, _, _ = _run(env, x, v=_shear(x), depth=depth, normal=normal, cfg=SaliencyConfig(**REL, alpha=0.0))
     np.testing.assert_allclose(sp["F"] * np.quantile(f_s, q), f_s, rtol=0.03, atol=1e-6)
-    tm, _, _ = _run(env, x, v=_shear(x), depth=depth, normal=normal, cfg=SaliencyConfig(alpha=1.0))
+    tm, _, _ = _run(env, x, v=_shear(x), depth=depth, normal=normal, cfg=SaliencyConfig(**REL, alpha=1.0))
     np.testing.assert_allclose(tm["F"] * np.quantile(f_t, q), f_t, rtol=0.03, atol=1e-6)
     # the balance makes α matter: f_T's share of F at α = 1/2, raw vs per-term
-    half, st_h, _ = _run(env, x, v=_shear(x), depth=depth, normal=normal, cfg=SaliencyConfig(alpha=0.5))
+    half, st_h, _ = _run(env, x, v=_shear(x), depth=depth, normal=normal, cfg=SaliencyConfig(**REL, alpha=0.5))
     share = np.mean(st_h["w_t"] * f_t) / np.mean(half["F"])
     share_raw = np.mean(0.5 * f_t) / np.mean(0.5 * (f_s + f_t))
     print(f"f_T share of F at alpha=1/2: raw {share_raw:.3f}, per-term {share:.3f}")

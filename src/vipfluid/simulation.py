@@ -291,7 +291,8 @@ class Simulation:
             if evaluate:
                 self.gbuf.render_fields(p.x, p.r, n=n, level=p.level)
                 lap("gbuffer")
-                out = self.saliency.compute(p, n, self.solver.rho, self.gbuf.gbuffer, self.camera, gs)
+                out = self.saliency.compute(p, n, self.solver.rho, self.gbuf.gbuffer, self.camera, gs,
+                                            lead=self.adapt.cfg.gaze_lead)
                 lap("saliency")
             else:
                 out = dict(self.saliency.last_stats, held=True)
@@ -307,7 +308,7 @@ class Simulation:
         else:
             from .saliency.fovea import fovea_levels
             fovea_levels(n, p.x, p.level, self._target, gs.eye, gs.direction, self.fovea_deg, self.band_deg,
-                         self.cfg.n_levels)
+                         self.cfg.n_levels, v=p.v, lead=self.adapt.cfg.gaze_lead, band=self.adapt.cfg.fovea_band)
         self.last_targets = out
         return self._target
 

@@ -34,8 +34,11 @@ class AdaptivityConfig(BaseModel):
     persist_coarsen: Annotated[int, Field(ge=0, le=1000)] = 30
     """A particle merges only once its target has been coarser for this many consecutive frames."""
     change_guard_frames: Annotated[int, Field(ge=0, le=1000)] = 30
-    """Material whose level changed within this many frames does not change it back (no merge
-    within this many frames of a split, no split within this many of a merge; 0 = off)."""
+    """No merge within this many frames of a split (a coarsening reversal; 0 = off)."""
+    split_guard_frames: Annotated[int, Field(ge=0, le=1000)] = 0
+    """No split within this many frames of a merge (a refining reversal). 0: refinement never
+    waits for an earlier merge, so a particle coarsened in the periphery refines as soon as the
+    gaze or the flow asks (issue 35; before it, 30 like ``change_guard_frames``)."""
     cascade_guard_frames: Annotated[int, Field(ge=0, le=1000)] = 1
     """Frames between two changes the same way (a particle refining 3 -> 2 -> 1 -> 0 towards its
     target takes one level per event, at most one every this many frames)."""
@@ -61,6 +64,15 @@ class AdaptivityConfig(BaseModel):
     """Extra XSPH coefficient of a particle made by an event, decaying over ``blend_time``:
     its velocity blends into its neighbours' while the offset relaxes (momentum exact)."""
 
+    gaze_lead: Annotated[float, Field(ge=0, le=1)] = 0.1
+    """Seconds ahead at which the targets also read the gaze: FovFluid's fovea test and vip's
+    eccentricity (f_a, Eq. 3) take the nearer of x and x + v gaze_lead, so a particle the flow
+    carries into the fovea is refined before it arrives (docs/decisions/adaptivity-gaze-lead.md;
+    0 = the present position only, as before issue 35)."""
+    fovea_band: Literal["graded", "keep"] = "graded"
+    """fovfluid's transition band (docs/decisions/fovfluid.md): ``graded``, levels 1 .. N-2 from the
+    fovea's edge out (a finer particle keeps its level), so the one-level gap to the coarse
+    periphery lies outside the fovea; ``keep``: a particle keeps level 0 or N-1 there."""
     saliency_every: Annotated[int, Field(ge=1, le=60)] = 2
     """vip: frames between two evaluations of the saliency model (G-buffer, Eq. 1-8); in
     between, each particle keeps the saliency it was last given (it follows the sort, split and
@@ -70,7 +82,8 @@ class AdaptivityConfig(BaseModel):
     @classmethod
     def paper(cls, **kw) -> AdaptivityConfig:
         """Alg. 1-2 as printed: immediate, up to 3 levels a split, no churn limits, no blending."""
-        base = dict(max_split_levels=3, persist_refine=0, persist_coarsen=0, change_guard_frames=0,
+        base = dict(max_split_levels=3, persist_refine=0, persist_coarsen=0, change_guard_frames=0, split_guard_frames=0,
+                    gaze_lead=0.0,
                     cascade_guard_frames=0, level_gap=0, balance=False, fit_split=False,
                     alternate=False, blend_time=0.0, blend_xsph=0.0, saliency_every=1)
         base.update(kw)

@@ -240,8 +240,8 @@ class Adaptivity:
         do_merge = cfg.merge and (not cfg.alternate or self.frame % 2 == 1)
         gap = cfg.level_gap if neighbors is not None else 0
         nb = neighbors if neighbors is not None else self._no_nbr()
-        self._k_gate(n, cfg.persist_refine, cfg.persist_coarsen, cfg.change_guard_frames, cfg.cascade_guard_frames,
-                     gap, int(cfg.balance), int(do_split),
+        self._k_gate(n, cfg.persist_refine, cfg.persist_coarsen, cfg.change_guard_frames, cfg.split_guard_frames,
+                     cfg.cascade_guard_frames, gap, int(cfg.balance), int(do_split),
                      int(do_merge), cfg.max_split_levels, nb.nbr, nb.n_nbr)
         if do_split and self.n_levels > 1:
             n = self._split(n, nb, int(neighbors is not None))
@@ -431,7 +431,8 @@ class Adaptivity:
             self.tgt[i] = ti.min(ti.max(target_in[i], 0), lmax)
 
     @ti.kernel
-    def _k_gate(self, n: ti.i32, p_ref: ti.i32, p_coarse: ti.i32, guard: ti.i32, cascade: ti.i32, gap: ti.i32,
+    def _k_gate(self, n: ti.i32, p_ref: ti.i32, p_coarse: ti.i32, guard: ti.i32, guard_split: ti.i32, cascade: ti.i32,
+                gap: ti.i32,
                 balance: ti.i32, split_ok: ti.i32, merge_ok: ti.i32, kmax: ti.i32, nbr: ti.template(),
                 n_nbr: ti.template()):
         """Churn limits (module doc): leave in ``tgt`` the level each particle may reach this frame."""
@@ -449,12 +450,12 @@ class Adaptivity:
             out = L
             sc = self.since_change[i]
             ld = self.last_dir[i]
-            # a reversal (merge after split, split after merge) waits `guard` frames, a second
-            # step the same way (a cascade towards the target) `cascade` frames
+            # a reversal waits `guard` frames (merge after split) or `guard_split` (split after
+            # merge), a second step the same way (a cascade towards the target) `cascade` frames
             if t < L and split_ok != 0 and -ps >= p_ref:
                 wait = cascade
                 if ld > 0:
-                    wait = guard
+                    wait = guard_split
                 if sc > wait:
                     out = ti.max(t, L - kmax)
             if t > L and merge_ok != 0 and ps >= p_coarse:

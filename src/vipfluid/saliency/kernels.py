@@ -61,12 +61,17 @@ def _normal_gradient(normal_in: ti.template(), ix: ti.i32, iy: ti.i32, rad: ti.i
 
 @ti.kernel
 def _kernel_spatial(n: ti.i32, mar0: ti.f32, slope: ti.f32, floor_deg: ti.f32, plane_dist: ti.f32,
-                    radius_factor: ti.f32, max_px: ti.i32, has_gbuf: ti.i32,
-                    cam: ti.template(), gaze: ti.template(), x_in: ti.template(), r_in: ti.template(),
-                    depth_in: ti.template(), normal_in: ti.template(),
+                    radius_factor: ti.f32, max_px: ti.i32, has_gbuf: ti.i32, lead: ti.f32, e_log: ti.f32,
+                    occlusion: ti.f32,
+                    cam: ti.template(), gaze: ti.template(), x_in: ti.template(), v_in: ti.template(),
+                    r_in: ti.template(), depth_in: ti.template(), normal_in: ti.template(),
                     fa_out: ti.template(), fm_out: ti.template(), d_out: ti.template(), gd_out: ti.template()):
     """Eq. 3-5 and Eq. 8 per particle: f_a, f_m, thickness d_i (m) and γ_d (1e30 behind the eye).
-    ``gaze``: (2,) vec3 field, rows gaze eye and unit gaze direction g."""
+    ``gaze``: (2,) vec3 field, rows gaze eye and unit gaze direction g. ``lead`` (s): the
+    eccentricity is the smaller of x's and x + v lead's (a particle about to enter the fovea is
+    refined before it arrives; docs/decisions/adaptivity-gaze-lead.md). ``e_log`` > 0: e(.) in
+    levels, 1 - e_log log2(MAR / floor) (acuity "level"); 0: the ratio floor / MAR. ``occlusion`` > 0: f_m *= exp(-occlusion d), the
+    surface's detail fading with the fluid in front of the particle (Eq. 7's exponential)."""
     near = cam[5][2]
     W = ti.cast(cam[5][0], ti.i32)
     H = ti.cast(cam[5][1], ti.i32)
@@ -77,7 +82,12 @@ def _kernel_spatial(n: ti.i32, mar0: ti.f32, slope: ti.f32, floor_deg: ti.f32, p
         # e(.): relative acuity of the linear MAR model at the eccentricity angle (Eq. 3, [35])
         c = p - gaze[0]
         theta = ti.atan2(c.cross(gaze[1]).norm(), c.dot(gaze[1])) * _RAD2DEG
+        if lead > 0.0:
+            cl = c + lead * v_in[i]
+            theta = ti.min(theta, ti.atan2(cl.cross(gaze[1]).norm(), cl.dot(gaze[1])) * _RAD2DEG)
         e = floor_deg / ti.max(mar0 + slope * theta, floor_deg)
+        if e_log > 0.0:
+            e = ti.min(ti.max(1.0 + e_log * ti.log(e) / ti.log(2.0), 0.0), 1.0)
         q = _pixel(cam, p)
         z = q[2]
         fa = 0.0
@@ -96,6 +106,8 @@ def _kernel_spatial(n: ti.i32, mar0: ti.f32, slope: ti.f32, floor_deg: ti.f32, p
                 phi = depth_in[iy, ix]
                 if phi < FAR_T:
                     d = ti.max(z - r - phi, 0.0)                  # Eq. 8, forward-positive depth
+                if occlusion > 0.0:
+                    fm *= ti.exp(-occlusion * d)
         fa_out[i] = fa
         fm_out[i] = fm
         d_out[i] = d
@@ -117,14 +129,17 @@ def _task_temporal(s, ret: ti.template(), data: ti.template()):
 
 
 @ti.kernel
-def _kernel_temporal(n: ti.i32, support: ti.f32, eps_rho: ti.f32, eps_v: ti.f32, rho_floor: ti.f32, length: ti.f32,
+def _kernel_temporal(n: ti.i32, support: ti.f32, eps_rho: ti.f32, v_w: ti.f32, v_rel: ti.f32, v_eps: ti.f32,
+                     rho_floor: ti.f32, length: ti.f32,
                      unit: ti.f32, gamma_floor: ti.f32, reach: ti.template(),
                      ox: ti.f32, oy: ti.f32, oz: ti.f32, inv: ti.f32, nx: ti.i32, ny: ti.i32, nz: ti.i32,
                      x_in: ti.template(), v_in: ti.template(), m_in: ti.template(), rho_in: ti.template(),
                      h_in: ti.template(), d_in: ti.template(), start_in: ti.template(), order_in: ti.template(),
                      raw_out: ti.template(), ft_out: ti.template()):
-    """Eq. 6-7: f_T = l (||∇ρ||/(ρ+ε_ρ) + ||∇v||_F/(|v|+ε_v)) / max(exp(d/(2 unit)), γ_floor),
-    the density gradient taken of max(ρ, rho_floor) (compression only; rho_floor 0: raw ρ).
+    """Eq. 6-7: f_T = (l ||∇ρ||/(ρ+ε_ρ) + v_w ||∇v||_F/(v_rel |v| + v_eps)) / max(exp(d/(2 unit)), γ_floor),
+    the density gradient taken of max(ρ, rho_floor) (compression only; rho_floor 0: raw ρ); the
+    velocity term over one frame (v_w = t, v_rel = 0, v_eps = 1) or relative to the speed
+    (v_w = l, v_rel = 1, v_eps = ε_v).
 
     Neighbours come from a NeighborGrid (``reach`` cells per support, support >= support * h_max)
     that was only sorted: ``order_in`` maps sorted slots to particle indices, so the particle
@@ -145,19 +160,20 @@ def _kernel_temporal(n: ti.i32, support: ti.f32, eps_rho: ti.f32, eps_v: ti.f32,
         grho = ret.grho
         gv = ret.gv
         gvn = ti.sqrt((gv * gv).sum())
-        raw = length * (grho.norm() / (rhoi + eps_rho) + gvn / (vi.norm() + eps_v))
+        raw = length * grho.norm() / (rhoi + eps_rho) + v_w * gvn / (v_rel * vi.norm() + v_eps)
         gamma = ti.max(ti.exp(0.5 * d_in[i] / unit), gamma_floor)   # Eq. 7
         raw_out[i] = raw
         ft_out[i] = raw / gamma
 
 
 @ti.kernel
-def _kernel_combine(n: ti.i32, w_s: ti.f32, w_t: ti.f32, fa_in: ti.template(), fm_in: ti.template(),
+def _kernel_combine(n: ti.i32, w_s: ti.f32, w_m: ti.f32, w_t: ti.f32, fa_in: ti.template(), fm_in: ti.template(),
                     ft_in: ti.template(), F_out: ti.template(), fmax_bits_out: ti.template(), bad_out: ti.template()):
-    """Eq. 1-2: F = w_s (f_a + f_m) + w_t f_T (w_s = 1 - α, w_t = α, each over its term's scale);
+    """Eq. 1-2: F = w_s (f_a + w_m f_m) + w_t f_T (w_s = 1 - α, w_t = α, each over its term's scale;
+    w_m = 1 / manifold_scale in the fixed balance, else 1);
     max F as f32 bits; non-finite F counted and set to 0."""
     for i in range(n):
-        F = w_s * (fa_in[i] + fm_in[i]) + w_t * ft_in[i]
+        F = w_s * (fa_in[i] + w_m * fm_in[i]) + w_t * ft_in[i]
         if not (F >= 0.0 and F < 3.0e38):     # NaN fails every comparison
             ti.atomic_add(bad_out[None], 1)
             F = 0.0

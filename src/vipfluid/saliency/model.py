@@ -18,7 +18,7 @@ from ..solver.grid import NeighborGrid
 from ..timing import ms_since
 from . import kernels as K
 from .config import SaliencyConfig
-from .terms import HIST_BINS, mar_floor_deg, percentile_from_hist
+from .terms import HIST_BINS, absolute_scale, fovea_mar_deg, mar_floor_deg, percentile_from_hist
 
 MAX_LEVELS = 8
 
@@ -102,7 +102,8 @@ class SaliencyModel:
         self.term_scales = {}
 
     # ------------------------------------------------------------------------------------------
-    def compute(self, particles, n: int, rho_field, gbuffer, camera, gaze_sample, view_eye=None) -> dict:
+    def compute(self, particles, n: int, rho_field, gbuffer, camera, gaze_sample, view_eye=None,
+                lead: float = 0.0) -> dict:
         """Fill ``s``, ``f_a``, ``f_m``, ``f_T``, ``level`` (and the other output fields) for the
         first ``n`` particles; return the frame's statistics (:meth:`stats`).
 
@@ -112,7 +113,8 @@ class SaliencyModel:
         Φ_z, normal Φ_n), rendered with ``camera`` from ``view_eye``; None on the first frame
         (then f_m = 0 and d_i = 0); camera: :class:`~vipfluid.render.Camera` (image plane Π);
         gaze_sample: :class:`~vipfluid.gaze.GazeSample` (eye p_v, direction g);
-        view_eye: (3,) eye of the G-buffer (default ``camera.eye``; the left eye in stereo).
+        view_eye: (3,) eye of the G-buffer (default ``camera.eye``; the left eye in stereo);
+        lead: seconds ahead at which f_a also reads the gaze (x + v lead; 0: x only).
         """
         cfg = self.cfg
         n = int(n)
@@ -124,6 +126,9 @@ class SaliencyModel:
         self._gaze.from_numpy(np.stack([gaze_sample.eye, gaze_sample.direction]).astype(np.float32))
         plane = cfg.image_plane_distance or float(np.linalg.norm(np.subtract(camera.look_at, camera.eye)))
         floor_deg = mar_floor_deg(camera.focal_px if cfg.display_limited else None, cfg.mar0_deg)
+        e_log = 3.0 / cfg.n_levels if cfg.acuity == "level" else 0.0
+        if cfg.acuity in ("fovea", "level"):     # e = 1 over the foveated area (saliency-absolute.md)
+            floor_deg = max(floor_deg, fovea_mar_deg(cfg.mar0_deg, cfg.mar_slope, cfg.fovea_deg))
         if gbuffer is not None:
             shape = tuple(gbuffer.depth.shape)
             if shape != (camera.height, camera.width):
@@ -133,8 +138,9 @@ class SaliencyModel:
             depth, normal, has = self._no_depth, self._no_normal, 0
         if n > 0:
             K._kernel_spatial(n, cfg.mar0_deg, cfg.mar_slope, floor_deg, plane, cfg.manifold_radius,
-                              cfg.manifold_max_px, has, self._cam, self._gaze, particles.x, particles.r,
-                              depth, normal, self.f_a, self.f_m, self.thickness, self.gamma_d)
+                              cfg.manifold_max_px, has, float(lead), e_log,
+                              0.5 / self.thickness_unit if cfg.manifold_occlusion else 0.0, self._cam, self._gaze, particles.x, particles.v,
+                              particles.r, depth, normal, self.f_a, self.f_m, self.thickness, self.gamma_d)
         T["spatial"] = _ms(t0)
 
         t0 = time.perf_counter()
@@ -145,7 +151,11 @@ class SaliencyModel:
             o = g.origin.astype(np.float32)
             nx, ny, nz = g.dims
             rho_floor = float(self.table.rest_density) if cfg.density_term == "compression" else 0.0
-            K._kernel_temporal(n, cfg.gradient_support, cfg.eps_rho, cfg.eps_v, rho_floor, self.length,
+            # Eq. 6's velocity term: over one frame (weight t, no speed in the denominator) or
+            # relative to the particle's speed (weight h*, denominator |v| + ε_v)
+            frame = cfg.velocity_term == "frame"
+            v_w, v_rel, v_eps = ((cfg.velocity_time, 0.0, 1.0) if frame else (self.length, 1.0, cfg.eps_v))
+            K._kernel_temporal(n, cfg.gradient_support, cfg.eps_rho, v_w, v_rel, v_eps, rho_floor, self.length,
                                self.thickness_unit, cfg.gamma_floor, g.reach, o[0], o[1], o[2], 1.0 / g.cell_size,
                                nx, ny, nz, particles.x, particles.v, particles.m, rho_field, particles.h,
                                self.thickness, g.start, g.order, self.f_T_raw, self.f_T)
@@ -153,7 +163,9 @@ class SaliencyModel:
 
         t0 = time.perf_counter()
         w_s, w_t = 1.0 - cfg.alpha, cfg.alpha
-        if cfg.term_balance == "per_term":
+        if cfg.term_balance == "fixed":
+            w_t = w_t / cfg.temporal_scale
+        elif cfg.term_balance == "per_term":
             s_s, s_t = self._term_scale("S", n, 1.0, 0.0), self._term_scale("T", n, 0.0, 1.0)
             w_s = w_s / s_s if s_s > 0 else 0.0
             w_t = w_t / s_t if s_t > 0 else 0.0
@@ -178,7 +190,8 @@ class SaliencyModel:
         self._bad[None] = 0
         if n == 0:
             return 0.0
-        K._kernel_combine(n, w_s, w_t, self.f_a, self.f_m, self.f_T, self.F, self._fmax_bits, self._bad)
+        w_m = 1.0 / self.cfg.manifold_scale if self.cfg.term_balance == "fixed" else 1.0
+        K._kernel_combine(n, w_s, w_m, w_t, self.f_a, self.f_m, self.f_T, self.F, self._fmax_bits, self._bad)
         return float(np.int32(self._fmax_bits[None]).view(np.float32))
 
     def _term_scale(self, term: str, n: int, w_s: float, w_t: float) -> float:
@@ -196,8 +209,11 @@ class SaliencyModel:
     def _frame_scale(self, n: int, fmax: float, normalisation: str | None = None) -> float:
         """This frame's normaliser: the configured quantile of F (log histogram, terms.py)."""
         cfg = self.cfg
-        if (normalisation or cfg.normalisation) == "fixed":
+        mode = normalisation or cfg.normalisation
+        if mode == "fixed":
             return float(cfg.fixed_scale)
+        if mode == "absolute":
+            return absolute_scale(cfg.alpha)
         if n == 0 or not fmax > 0.0:
             return 0.0
         if cfg.percentile >= 1.0:
@@ -211,6 +227,8 @@ class SaliencyModel:
         cfg = self.cfg
         if cfg.normalisation == "fixed":
             self.scale = float(cfg.fixed_scale)
+        elif cfg.normalisation == "absolute":
+            self.scale = absolute_scale(cfg.alpha)
         elif self.scale is None or not math.isfinite(self.scale):
             self.scale = frame_scale
         else:

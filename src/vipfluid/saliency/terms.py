@@ -37,6 +37,19 @@ def mar_floor_deg(focal_px: float | None, mar0_deg: float) -> float:
     return max(float(mar0_deg), math.degrees(math.atan(1.0 / float(focal_px))))
 
 
+def fovea_mar_deg(mar0_deg: float, slope: float, fovea_deg: float) -> float:
+    """MAR (deg) at the edge of the foveated area: the floor that makes e(.) = 1 over it
+    (``acuity = "fovea"``, docs/decisions/saliency-absolute.md)."""
+    return float(mar0_deg) + float(slope) * float(fovea_deg)
+
+
+def acuity_in_levels(e, n_levels: int) -> np.ndarray:
+    """e(.) of the ``level`` acuity (docs/decisions/saliency-absolute.md): the s that Eq. 9 maps to
+    the level whose radius (Eq. 10, r* 2^(l/3)) grows with the MAR, 1 - (3 / N) log2(MAR / MAR_f),
+    from the ratio e = MAR_f / MAR; clamped to [0, 1]."""
+    return np.clip(1.0 + (3.0 / n_levels) * np.log2(np.asarray(e, np.float64)), 0.0, 1.0)
+
+
 def relative_acuity(theta_deg, mar0_deg: float, slope: float, floor_deg: float) -> np.ndarray:
     """e(.) of Eq. 3: relative acuity A(θ) = MAR_min / max(MAR(θ), MAR_min) with the linear
     minimum-angle-of-resolution model MAR(θ) = ω0 + m θ (Guenter et al. 2012, as used by
@@ -130,12 +143,20 @@ def thickness_above(depth, ix, iy, z, r) -> np.ndarray:
 
 
 def spatial_features(cam_rows, focal_px, x, r, eye_gaze, g, plane_distance, mar0, slope, floor_deg,
-                     depth, normal, radius_factor=5.0, max_px=32):
+                     depth, normal, radius_factor=5.0, max_px=32, v=None, lead=0.0, n_levels=None, occlusion=0.0):
     """Twin of ``kernels._kernel_spatial``: (f_a, f_m, d, γ_d) for particles x (n, 3), radii r (n,).
     ``cam_rows``: the view eye's camera rows; ``eye_gaze``, ``g``: gaze eye and direction;
-    ``depth`` (H, W) / ``normal`` (H, W, 3): the G-buffer (None: f_m = 0, d = 0)."""
+    ``depth`` (H, W) / ``normal`` (H, W, 3): the G-buffer (None: f_m = 0, d = 0); with ``v`` and
+    ``lead`` (s) the eccentricity is the smaller of x's and x + v lead's; with ``n_levels`` e(.) is
+    read in levels (:func:`acuity_in_levels`); ``occlusion`` > 0: f_m *= exp(-occlusion d)."""
     cam = np.asarray(cam_rows, np.float64)
-    e = relative_acuity(eccentricity_deg(x, eye_gaze, g), mar0, slope, floor_deg)
+    theta = eccentricity_deg(x, eye_gaze, g)
+    if v is not None and lead > 0:
+        theta = np.minimum(theta, eccentricity_deg(np.asarray(x, np.float64) + lead * np.asarray(v, np.float64),
+                                                   eye_gaze, g))
+    e = relative_acuity(theta, mar0, slope, floor_deg)
+    if n_levels:
+        e = acuity_in_levels(e, n_levels)
     gd = gamma_d(x, cam[0], cam[3], plane_distance, near=float(cam[5][2]))
     fa = acuity_feature(e, gd)
     px, py, z = project_px(cam_rows, x)
@@ -151,13 +172,17 @@ def spatial_features(cam_rows, focal_px, x, r, eye_gaze, g, plane_distance, mar0
         for i in np.nonzero(vis)[0]:
             fm[i] = normal_gradient(normal, ix[i], iy[i], int(rad[i])) / gd[i]   # Eq. 5
         d = np.where(vis, thickness_above(depth, ix, iy, z, r), 0.0)
+        if occlusion > 0:
+            fm = fm * np.exp(-occlusion * d)
     return fa, fm, d, gd
 
 
 # ----------------------------------------------------------------------------------------------
 # f_T (Eq. 6-8)
-def temporal_raw(x, v, m, rho, h, support=2.0, eps_rho=1.0, eps_v=0.1, length=1.0, rho_floor=0.0) -> np.ndarray:
+def temporal_raw(x, v, m, rho, h, support=2.0, eps_rho=1.0, eps_v=0.1, length=1.0, rho_floor=0.0,
+                 velocity_time: float | None = None) -> np.ndarray:
     """Eq. 6 without the trim: length * (||∇ρ̃_i|| / (ρ_i + ε_ρ) + ||∇v_i||_F / (||v_i|| + ε_v)),
+    or with ``velocity_time`` t (the ``frame`` reading) length ||∇ρ̃_i|| / (ρ_i + ε_ρ) + t ||∇v_i||_F,
     ρ̃ = max(ρ, rho_floor) (saliency-temporal.md: compression only with rho_floor = ρ0),
     dimensionless, (n,). Gradients are SPH difference estimates with the spiky kernel over
     H = support * h_i (paper: 2 h_i): ∇A_i = Σ_j (m_j / ρ_j) (A_j - A_i) ∇_i W(x_i - x_j, H),
@@ -177,8 +202,9 @@ def temporal_raw(x, v, m, rho, h, support=2.0, eps_rho=1.0, eps_v=0.1, length=1.
         c = np.maximum(rho, rho_floor)
         grho = np.sum(vol * (c[sel] - c[i])[:, None] * gw, axis=0)
         gv = np.einsum("ka,kb->ab", vol * (v[sel] - v[i]), gw)  # ∇v as (3, 3)
-        out[i] = length * (np.linalg.norm(grho) / (rho[i] + eps_rho)
-                           + np.linalg.norm(gv) / (np.linalg.norm(v[i]) + eps_v))
+        vel = (velocity_time * np.linalg.norm(gv) if velocity_time is not None
+               else length * np.linalg.norm(gv) / (np.linalg.norm(v[i]) + eps_v))
+        out[i] = length * np.linalg.norm(grho) / (rho[i] + eps_rho) + vel
     return out
 
 
@@ -226,6 +252,12 @@ def robust_scale(F, q: float) -> float:
         return 0.0
     hist = np.bincount(hist_bin(F, fmax), minlength=HIST_BINS)
     return percentile_from_hist(hist, fmax, q)
+
+
+def absolute_scale(alpha: float) -> float:
+    """S of the ``absolute`` normalisation: the F of a particle at the gaze point on Π with no other
+    feature, (1 - α) f_a with f_a = 1, so that it gets s = 1; 1 where α = 1 (no spatial term)."""
+    return 1.0 - float(alpha) if alpha < 1.0 else 1.0
 
 
 def normalise(F, scale: float) -> np.ndarray:
