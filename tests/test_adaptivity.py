@@ -145,6 +145,7 @@ def test_merge_conserves_mass_and_momentum(rng):
     assert len(np.unique(d["pid"])) == 30 and d["pid"].max() < 60
 
 
+@pytest.mark.slow   # not one of the physics checks the brief names (docs/decisions/test-suite-time.md)
 def test_merge_needs_same_level_partner_within_support(rng):
     t = _table()
     h0 = float(t.support(0))
@@ -155,7 +156,7 @@ def test_merge_needs_same_level_partner_within_support(rng):
     assert s["merges"] == 0 and p.n == 4 and s["unpaired"] == 4
 
 
-@pytest.mark.parametrize("mode", ["support", "radius"])
+@pytest.mark.parametrize("mode", [pytest.param("support", marks=pytest.mark.slow), "radius"])   # radius: the default
 def test_merge_rollback_when_overlapping_a_coarser_particle(mode):
     t = _table()
     dx0 = float(t.spacing(0))
@@ -182,6 +183,7 @@ def test_merge_rollback_when_overlapping_a_coarser_particle(mode):
     assert s["merges"] == 1 and s["rollbacks"]["overlap"] == 0
 
 
+@pytest.mark.slow   # not one of the physics checks the brief names (docs/decisions/test-suite-time.md)
 def test_split_then_merge_restores_count_and_mass_after_guard(rng):
     """Alg. 2 l. 7-8: children split within the last 3 frames do not merge back."""
     npar = 12
@@ -209,6 +211,7 @@ def test_split_then_merge_restores_count_and_mass_after_guard(rng):
     np.testing.assert_allclose(d["v"], before["v"][grp], atol=16 * EPS32 * 4)
 
 
+@pytest.mark.slow   # not one of the physics checks the brief names (docs/decisions/test-suite-time.md)
 def test_guard_frames_zero_merges_next_frame():
     p, t, ad = _setup([[0.5, 0.5, 0.5]], [[1, 0, 0]], [1], merge_guard_frames=0)
     ad.update(np.array([0]), 1)
@@ -246,6 +249,7 @@ def test_history_follows_particles_through_a_reorder(rng):
 
 
 # ---------------------------------------------------------------------------------- capacity
+@pytest.mark.slow   # not one of the physics checks the brief names (docs/decisions/test-suite-time.md)
 def test_capacity_is_never_exceeded_and_logged_once(rng, caplog):
     npar = 20
     x = _parents(rng, npar)
@@ -326,6 +330,7 @@ def test_frames_conserve_mass_and_momentum_and_keep_ids_unique():
     assert np.all(np.abs(_momentum(d) - q0) <= 64 * EPS32 * scale)
 
 
+@pytest.mark.slow   # not one of the physics checks the brief names (docs/decisions/test-suite-time.md)
 def test_off_switches_and_target_as_field():
     p, t, ad = _setup([[0.5, 0.5, 0.5], [0.52, 0.5, 0.5]], np.zeros((2, 3)), [2, 2], split=False, merge=False)
     tf = ti.field(ti.i32, p.capacity)

@@ -118,6 +118,7 @@ def test_a_refused_command_prints_its_line_alone(tmp_path, args, line):
     assert list(tmp_path.iterdir()) == []             # no runs/ folder named for a refused run
 
 
+@pytest.mark.slow   # not one of the physics checks the brief names (docs/decisions/test-suite-time.md)
 def test_run_without_out_writes_a_fresh_folder_under_runs(tmp_path):
     import re
     r = _cli("run", "--method", "lores", "--n-star", "100", "--frames", "1", "--quiet", cwd=tmp_path)
@@ -308,6 +309,7 @@ def test_gaze_trace_with_gaps_is_loaded_and_reported(tmp_path, caplog):
     assert json.loads((out2 / "manifest.json").read_text())["gaze"]["used"] is False
 
 
+@pytest.mark.slow   # a vip run in a subprocess: not one of the physics checks the brief names (docs/decisions/test-suite-time.md)
 def test_saliency_settings_from_set_and_scene_file_reach_the_model_and_the_manifest(tmp_path):
     """--set saliency.KEY=VALUE (issue 35) over a scene file's [saliency] section: both validated,
     the model runs with them and the manifest records them."""

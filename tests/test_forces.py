@@ -104,6 +104,7 @@ def test_vorticity_confinement_spins_a_vortex_core_up():
     assert np.median(dv[core]) > 0.0, "confinement must spin the vortex up, not down"
 
 
+@pytest.mark.slow   # not one of the physics checks the brief names (docs/decisions/test-suite-time.md)
 def test_vorticity_confinement_is_off_at_epsilon_zero_and_for_uniform_flow():
     p, sv, x, _dx = _lattice(vorticity_epsilon=5.0)
     u = np.tile(np.float32([0.2, 0.1, 0.0]), (len(x), 1))
@@ -170,6 +171,7 @@ class NoOp(NonPressureForce):
 
 
 @pytest.mark.parametrize("force", ["noop", "drag"])
+@pytest.mark.slow   # not one of the physics checks the brief names (docs/decisions/test-suite-time.md)
 def test_recipe_a_force_added_to_the_velocity_pass(force):
     p, sv, x, _dx = _lattice()
     sv.add_force(NoOp(sv) if force == "noop" else UniformDrag(sv, 50.0))

@@ -125,7 +125,7 @@ def test_overflow_is_reported(rng):
     assert g.n_nbr.to_numpy()[:n].max() == 16
 
 
-@pytest.mark.parametrize("levels", [(0, 3), (1, 2), (0, 0)])
+@pytest.mark.parametrize("levels", [(0, 3), pytest.param((1, 2), marks=pytest.mark.slow), pytest.param((0, 0), marks=pytest.mark.slow)])
 def test_per_level_lists_equal_brute_force(levels, rng):
     """One grid per level (level_lists.py): every list equals brute force (mixed levels, a
     crowded corner, particles on a wall and a few outside the domain), for a range of levels

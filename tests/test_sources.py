@@ -65,6 +65,7 @@ def test_capacity_is_never_exceeded_and_logged(caplog):
     assert np.isfinite(sim.state()["x"]).all()
 
 
+@pytest.mark.slow   # not one of the physics checks the brief names (docs/decisions/test-suite-time.md)
 def test_shipped_inflow_scenes_run_and_keep_balance():
     for name in ("jet-impact", "faucet"):
         fresh_taichi()           # each first in its runtime: kernels from the offline cache

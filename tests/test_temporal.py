@@ -279,6 +279,7 @@ class _NoGrid:
         return ti.Vector([0.0, 0.0, 0.0]), 0.0
 
 
+@pytest.mark.slow   # not one of the physics checks the brief names (docs/decisions/test-suite-time.md)
 def test_unsolved_particles_take_the_reaction_of_their_solved_neighbours():
     """Alg. 3 with Newton's third law (docs/decisions/temporal-substeps.md): a compressed
     block, left half unsolved, no gravity: one substep's corrections leave the momentum at 0.
