@@ -58,6 +58,7 @@ def test_run_writes_outputs(tmp_path):
     assert not list(out.rglob("*.tmp"))
 
 
+@pytest.mark.slow   # not one of the physics checks the brief names (docs/decisions/test-suite-time.md)
 def test_lores_uses_coarsest_level(tmp_path):
     out = tmp_path / "lo"
     assert main(["run", "--method", "lores", "--n-star", "300", "--frames", "2", "--out", str(out), "--quiet"]) == 0

@@ -323,6 +323,7 @@ def test_golden_image(mode):
     assert np.mean(d.max(axis=2) > 24) < 0.01, "more than 1% of pixels differ by > 24"
 
 
+@pytest.mark.slow   # not one of the physics checks the brief names (docs/decisions/test-suite-time.md)
 def test_a_renderer_made_after_another_is_collected_uploads_its_own_settings(monkeypatch):
     """Renderers of one resolution share pixel buffers and skip uploading their static settings
     when they uploaded last. That check was id(self): a renderer created after another one was
@@ -342,6 +343,7 @@ def test_a_renderer_made_after_another_is_collected_uploads_its_own_settings(mon
     np.testing.assert_array_equal(b.render(x, rad, level=lev, scalar=x[:, 1]), want)
 
 
+@pytest.mark.slow   # not one of the physics checks the brief names (docs/decisions/test-suite-time.md)
 def test_a_new_taichi_runtime_gets_new_pooled_buffers(monkeypatch):
     """The shared buffers belong to one Taichi program; after a re-initialisation the pool must
     hand out new ones even when the new program object has the old one's id (here every object

@@ -24,7 +24,7 @@ def _jet_scene(**kw):
     return scene_from_dict(base)
 
 
-@pytest.mark.parametrize("method", ["lores", "hires"])
+@pytest.mark.parametrize("method", [pytest.param("lores", marks=pytest.mark.slow), "hires"])
 def test_emitter_volume_rate(method):
     sc = _jet_scene()
     sim = Simulation(sc, n_star=800, method=method)

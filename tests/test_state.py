@@ -53,6 +53,7 @@ def test_save_load_30_frames_gives_the_bits_of_the_run_that_never_stopped(method
         assert _bits(fresh) == want
 
 
+@pytest.mark.slow   # not one of the physics checks the brief names (docs/decisions/test-suite-time.md)
 def test_the_registry_says_what_is_saved_and_how_each_field_is_reset():
     sim = Simulation("single-dam", n_star=250, method="vip-tsp", seed=0, temporal=TSP_SLOW_CLOCK)
     rows = {d["name"]: d for d in sim.particles.fields.describe()}
