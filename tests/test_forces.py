@@ -82,6 +82,7 @@ def test_vorticity_is_the_curl():
     assert np.abs(w[inside, :2]).max() < 0.05 * 2 * omega[2]
 
 
+@pytest.mark.slow   # not one of the physics checks the brief names (docs/decisions/test-suite-time.md)
 def test_vorticity_confinement_spins_a_vortex_core_up():
     # a Gaussian vortex about z: |ω| peaks on the axis, so N = ∇|ω|/|∇|ω|| points inwards and
     # f = ε (N × ω) along the flow (Fedkiw et al. 2001): the tangential speed grows in the core
@@ -114,6 +115,7 @@ def test_vorticity_confinement_is_off_at_epsilon_zero_and_for_uniform_flow():
     assert np.abs(sv.omega.to_numpy()[: len(x)]).max() < 1e-5
 
 
+@pytest.mark.slow   # not one of the physics checks the brief names (docs/decisions/test-suite-time.md)
 def test_wall_friction_draws_the_tangential_velocity_at_the_bed():
     p, sv, x, dx = _lattice(wall_friction=150.0)
     sv.cfg = sv.cfg.model_copy(update={"gravity": (0.0, -9.81, 0.0)})

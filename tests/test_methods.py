@@ -14,7 +14,7 @@ from vipfluid.saliency.fovea import fovea_levels_np
 
 FRESH_RUNTIME_PER_TEST = True   # a fresh Taichi runtime per test: kernels from the offline cache (conftest)
 
-@pytest.mark.parametrize("method", ["fovfluid", "vip"])
+@pytest.mark.parametrize("method", [pytest.param("fovfluid", marks=pytest.mark.slow), "vip"])   # vip: the same pipeline
 def test_adaptive_methods_run_and_conserve_mass(method):
     # n* and view as the 500-frame run below: the same kernels, compiled once (offline cache)
     sim = Simulation("single-dam", n_star=250, method=method, gaze="fixed:0.5,0.5,0.6", view_size=(160, 90))
