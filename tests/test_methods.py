@@ -70,7 +70,10 @@ def test_bad_gaze_spec():
 def test_vip_500_frames_conserves_and_stays_within_3x_hires_density_error():
     """Issue 4's acceptance run, at a small n*: 500 frames of vip on single-dam."""
     def run(method):
-        sim = Simulation("single-dam", n_star=250, method=method, view_size=(160, 90))
+        # a 160 x 90 view has 0.55 deg pixels: display-limited, e(.) = 1 out to 19 deg and nothing
+        # ever merges; without the display limit the plateau is the 7.5 deg fovea (saliency-absolute.md)
+        sal = {"saliency": {"display_limited": False}} if method == "vip" else {}
+        sim = Simulation("single-dam", n_star=250, method=method, view_size=(160, 90), **sal)
         stats = [sim.step() for _ in range(500)]
         return sim, stats
     vip, vs = run("vip")

@@ -70,8 +70,9 @@ def _kernel_spatial(n: ti.i32, mar0: ti.f32, slope: ti.f32, floor_deg: ti.f32, p
     ``gaze``: (2,) vec3 field, rows gaze eye and unit gaze direction g. ``lead`` (s): the
     eccentricity is the smaller of x's and x + v lead's (a particle about to enter the fovea is
     refined before it arrives; docs/decisions/adaptivity-gaze-lead.md). ``e_log`` > 0: e(.) in
-    levels, 1 - e_log log2(MAR / floor) (acuity "level"); 0: the ratio floor / MAR. ``occlusion`` > 0: f_m *= exp(-occlusion d), the
-    surface's detail fading with the fluid in front of the particle (Eq. 7's exponential)."""
+    levels, 1 - e_log log2(MAR / floor) (acuity "level"); 0: the ratio floor / MAR.
+    ``occlusion`` > 0: f_m *= exp(-occlusion d), the surface's detail fading with the fluid in
+    front of the particle (Eq. 7's exponential)."""
     near = cam[5][2]
     W = ti.cast(cam[5][0], ti.i32)
     H = ti.cast(cam[5][1], ti.i32)

@@ -127,6 +127,7 @@ class SaliencyModel:
         plane = cfg.image_plane_distance or float(np.linalg.norm(np.subtract(camera.look_at, camera.eye)))
         floor_deg = mar_floor_deg(camera.focal_px if cfg.display_limited else None, cfg.mar0_deg)
         e_log = 3.0 / cfg.n_levels if cfg.acuity == "level" else 0.0
+        occlusion = 0.5 / self.thickness_unit if cfg.manifold_occlusion else 0.0    # f_m *= exp(-d / 2 unit)
         if cfg.acuity in ("fovea", "level"):     # e = 1 over the foveated area (saliency-absolute.md)
             floor_deg = max(floor_deg, fovea_mar_deg(cfg.mar0_deg, cfg.mar_slope, cfg.fovea_deg))
         if gbuffer is not None:
@@ -138,9 +139,9 @@ class SaliencyModel:
             depth, normal, has = self._no_depth, self._no_normal, 0
         if n > 0:
             K._kernel_spatial(n, cfg.mar0_deg, cfg.mar_slope, floor_deg, plane, cfg.manifold_radius,
-                              cfg.manifold_max_px, has, float(lead), e_log,
-                              0.5 / self.thickness_unit if cfg.manifold_occlusion else 0.0, self._cam, self._gaze, particles.x, particles.v,
-                              particles.r, depth, normal, self.f_a, self.f_m, self.thickness, self.gamma_d)
+                              cfg.manifold_max_px, has, float(lead), e_log, occlusion, self._cam, self._gaze,
+                              particles.x, particles.v, particles.r, depth, normal, self.f_a, self.f_m,
+                              self.thickness, self.gamma_d)
         T["spatial"] = _ms(t0)
 
         t0 = time.perf_counter()
