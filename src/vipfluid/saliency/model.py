@@ -163,14 +163,14 @@ class SaliencyModel:
         T["temporal"] = _ms(t0)
 
         t0 = time.perf_counter()
-        w_s, w_t = 1.0 - cfg.alpha, cfg.alpha
+        w_s, w_t, w_m = 1.0 - cfg.alpha, cfg.alpha, 1.0
         if cfg.term_balance == "fixed":
-            w_t = w_t / cfg.temporal_scale
+            w_t, w_m = w_t / cfg.temporal_scale, 1.0 / cfg.manifold_scale
         elif cfg.term_balance == "per_term":
             s_s, s_t = self._term_scale("S", n, 1.0, 0.0), self._term_scale("T", n, 0.0, 1.0)
             w_s = w_s / s_s if s_s > 0 else 0.0
             w_t = w_t / s_t if s_t > 0 else 0.0
-        fmax = self._combine(n, w_s, w_t)
+        fmax = self._combine(n, w_s, w_t, w_m)
         frame_scale = self._frame_scale(n, fmax)
         scale = self._update_scale(frame_scale)
         if n > 0:
@@ -185,13 +185,12 @@ class SaliencyModel:
         self.last_stats = st
         return st
 
-    def _combine(self, n: int, w_s: float, w_t: float) -> float:
-        """F = w_s f_S + w_t f_T into ``F``; returns max F."""
+    def _combine(self, n: int, w_s: float, w_t: float, w_m: float = 1.0) -> float:
+        """F = w_s (f_a + w_m f_m) + w_t f_T into ``F`` (Eq. 1-2 with the weights of compute); returns max F."""
         self._fmax_bits[None] = 0
         self._bad[None] = 0
         if n == 0:
             return 0.0
-        w_m = 1.0 / self.cfg.manifold_scale if self.cfg.term_balance == "fixed" else 1.0
         K._kernel_combine(n, w_s, w_m, w_t, self.f_a, self.f_m, self.f_T, self.F, self._fmax_bits, self._bad)
         return float(np.int32(self._fmax_bits[None]).view(np.float32))
 
@@ -226,11 +225,8 @@ class SaliencyModel:
         """Running scale S: exponential moving average (weight ``smoothing`` for this frame),
         floored so that a fluid with no feature at all maps to s = 0, not 0/0."""
         cfg = self.cfg
-        if cfg.normalisation == "fixed":
-            self.scale = float(cfg.fixed_scale)
-        elif cfg.normalisation == "absolute":
-            self.scale = absolute_scale(cfg.alpha)
-        elif self.scale is None or not math.isfinite(self.scale):
+        # fixed and absolute scales have no memory; a running one starts at this frame's
+        if cfg.normalisation in ("fixed", "absolute") or self.scale is None or not math.isfinite(self.scale):
             self.scale = frame_scale
         else:
             self.scale = (1.0 - cfg.smoothing) * self.scale + cfg.smoothing * frame_scale
