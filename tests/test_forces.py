@@ -140,6 +140,39 @@ def test_wall_friction_draws_the_tangential_velocity_at_the_bed():
     np.testing.assert_allclose(d["v"][:, 1:], 0.0, atol=1e-6)         # tangential only
 
 
+def _bed_drag(level, layer, dt=2e-4, n=9):
+    """x-momentum a lattice of one level sliding at 1 m/s on the bed loses to the friction in one
+    velocity pass, per unit of floor area."""
+    t = LevelTable(2, R_STAR, 1000.0, 4.2)
+    dx = t.spacing(level)
+    g = (np.arange(n) + 0.5) * dx + 0.2
+    x = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3).astype(np.float32)
+    x[:, 1] -= x[:, 1].min() - 0.5 * dx                       # the bottom layer half a spacing above y = 0
+    p = Particles(len(x) + 8)
+    p.set(x, np.zeros_like(x), np.full(len(x), level), t)
+    cfg = SolverConfig(max_neighbors=128, gravity=(0.0, -9.81, 0.0), scorr_k=0.0, xsph_c=0.0, vorticity_epsilon=0.0,
+                       wall_friction=150.0, wall_friction_layer=layer)
+    sv = PBFSolver(p, Boundary((0, 0, 0), (1, 1, 1), [], []), t, cfg)
+    sv.set_level_range(level, level)
+    sv.measure_density(project=False)
+    _set_v(p, np.tile(np.float32([1.0, 0.0, 0.0]), (len(x), 1)))
+    sv.apply_forces(dt)
+    d = p.numpy()
+    return float((d["m"] * (1.0 - d["v"][:, 0])).sum()) / (n * dx) ** 2
+
+
+def test_bed_friction_drags_a_floor_alike_at_every_level():
+    """wall_friction_layer "level" (docs/decisions/wall-friction-level.md): k h_0/h_i, so a
+    lattice of level 1 on the bed loses the momentum per unit of floor that one of level 0 does;
+    "support" (k on every particle within its own support) drags the coarse one h_1/h_0 = 2^(1/3)
+    times more, its layer being that much deeper."""
+    fine = _bed_drag(0, "level")
+    assert fine > 0.0
+    np.testing.assert_allclose(_bed_drag(0, "support"), fine, rtol=1e-6)     # level 0: the rate is k either way
+    assert abs(_bed_drag(1, "level") / fine - 1.0) < 0.03
+    assert _bed_drag(1, "support") / fine > 1.2
+
+
 # ---------------------------------------------------------------------- the recipe (docs/architecture.md)
 @ti.data_oriented
 class UniformDrag(NonPressureForce):

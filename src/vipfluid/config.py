@@ -68,6 +68,11 @@ class SolverConfig(StrictModel):
     wall_friction: Annotated[float, Field(ge=0, le=1000)] = 150.0
     """Bed-friction rate k (1/s) over floors; walls stay free-slip; 0 = free slip everywhere
     (docs/decisions/wall-friction.md)."""
+    wall_friction_layer: Literal["level", "support"] = "level"
+    """Over what depth the bed friction acts: "level", k h_0/h_i on a particle of support h_i, so
+    that the drag per unit of floor is the same at every granularity level of one simulation
+    (level 0 as before); "support", k on every particle within its own support, so a coarse
+    layer drags a deeper one (docs/decisions/wall-friction-level.md)."""
     max_neighbors: Annotated[int, Field(ge=8, le=1024)] = 96
     lists: Literal["shared", "per-level"] = "per-level"
     """Neighbour-list build where several levels are present: "per-level" scans one grid per

@@ -123,13 +123,20 @@ class WallFriction(NonPressureForce):
     gravity, is where it matters."""
 
     name = "wall_friction"
-    params = ("wall_friction",)
+    params = ("wall_friction", "wall_friction_layer")
+
+    def values(self, cfg) -> list[float]:
+        return [float(cfg.wall_friction), 1.0 if cfg.wall_friction_layer == "level" else 0.0]
 
     @ti.func
     def correct(self, i, ret: ti.template(), v):
         k = self.param[0]
         out = v
         if k > 0.0:
+            if self.param[1] > 0.0 and ret.hi != ret.h0:
+                # "level": the layer within h_i of the floor is h_i/h_0 times level 0's, so its
+                # rate is h_0/h_i of k: the same drag per unit of floor at every level
+                k *= ret.h0 / ret.hi
             out = self.s.b.friction(ret.xi, v, ret.hi, k * ret.dt, ret.ghat, ret.n_planes, ret.n_boxes)
         return out
 
