@@ -53,7 +53,8 @@ def test_the_conversion_marks_the_particles_it_made(jet):
     own target asked for (the targets, computed in the sorted order, follow the particles).
     Before, the boost and the targets were indexed in another order than the particles'."""
     sim, state, t, f = jet
-    fov = Simulation("jet-impact", n_star=1000, method="fovfluid", seed=0, capacity=len(state["x"]) + 1024)
+    fov = Simulation("jet-impact", n_star=1000, method="fovfluid", seed=0, capacity=len(state["x"]) + 1024,
+                     adaptivity={"blend_xsph": 0.6})  # a boost to find (the default is none)
     fov.load_state(state, t, f)
     fov.solver.measure_density()                      # completes the conversion's pending blend
     n = fov.particles.n

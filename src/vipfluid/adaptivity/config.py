@@ -60,9 +60,11 @@ class AdaptivityConfig(BaseModel):
     """Seconds over which the density offset of an event decays (exp(-t/blend_time)); right
     after the event every particle reads the constraint it read before (0 = no blending)."""
 
-    blend_xsph: Annotated[float, Field(ge=0, le=1)] = 0.6
+    blend_xsph: Annotated[float, Field(ge=0, le=1)] = 0.0
     """Extra XSPH coefficient of a particle made by an event, decaying over ``blend_time``:
-    its velocity blends into its neighbours' while the offset relaxes (momentum exact)."""
+    its velocity blends into its neighbours' while the offset relaxes (momentum exact). 0 since
+    issue 35: 0.6 (60x the flow's XSPH) damped the flow wherever the levels changed
+    (docs/decisions/adaptivity-xsph-boost.md)."""
 
     gaze_lead: Annotated[float, Field(ge=0, le=1)] = 0.1
     """Seconds ahead at which the targets also read the gaze: FovFluid's fovea test and vip's
