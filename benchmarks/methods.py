@@ -3,6 +3,10 @@
     python benchmarks/methods.py --scene single-dam --n-star 4000 --frames 200
     python benchmarks/methods.py --scene faucet --n-star 8000 --methods vip,vip-tsp --temporal clock.toml
     python benchmarks/methods.py --calibrate benchmarks/results/clock-cpu.toml   # fit the model clock here
+    # real frames without every method's warm-up: HiRes saves its frame 100, the others start there
+    python benchmarks/methods.py --scene faucet --n-star 16000 --methods hires --frames 130 --save-state s.npz --save-at 100
+    python benchmarks/methods.py --scene faucet --n-star 16000 --methods fovfluid,vip --from-state s.npz --frames 40 \
+        --profile-from 11
 
 Per method: particles (mean ± std over frames), wall ms per frame (median; frame 1, the JIT
 compile, excluded), the adaptivity's share, the model clock's ms, fps mean and standard
@@ -10,6 +14,10 @@ deviation and PTPE tau (Eq. 11) on the wall and on the model clock, the active f
 (vip-tsp). Each method runs in its own process, one after the other on this machine.
 ``--calibrate FILE`` fits the model clock (ms = c0 + c1 solved + c2 particles) to the wall
 times of all the runs by least squares and writes it as a ``[temporal]`` TOML for --temporal.
+``--from-state FILE`` starts every run from a saved state (``Simulation.get_state().save``, e.g.
+HiRes's ``--save-state FILE --save-at K``), converted to the method (``Simulation.load_state``,
+the evaluation's checkpoint conversion); ``--frames`` and ``--profile-from`` then count from it,
+and the KE columns read its frames 151-200 only in a run that long.
 Not a test: it prints a table and writes JSON.
 """
 from __future__ import annotations
@@ -27,7 +35,8 @@ HERE = Path(__file__).resolve().parent
 
 
 def measure(scene: str, n_star: int, method: str, frames: int, temporal: str | None, arch: str,
-            profile_from: int = 100, settings: list[str] | None = None) -> dict:
+            profile_from: int = 100, settings: list[str] | None = None, from_state: str | None = None,
+            save_state: str | None = None, save_at: int = 100) -> dict:
     from vipfluid import Simulation, backend
     from vipfluid.temporal import frame_rate_stats, load_temporal
     backend.init(arch)
@@ -37,6 +46,11 @@ def measure(scene: str, n_star: int, method: str, frames: int, temporal: str | N
         solver[k.removeprefix("solver.")] = json.loads(v) if v[:1] in "0123456789-[{tf" else v
     sim = Simulation(scene, n_star=n_star, method=method, arch=arch, temporal=load_temporal(temporal),
                      **({"solver": solver} if solver else {}))
+    start = None
+    if from_state:
+        conv = sim.load_state(from_state)           # converted to this method's levels
+        start = {"file": str(from_state), "frame": sim.frame, "particles": int(conv["particles"]),
+                 "unconverted": int(conv["unconverted"])}
     stats, ke = [], []
     work = 0.0                                   # particle-substeps of the profiled frames
     for f in range(1, frames + 1):
@@ -45,6 +59,8 @@ def measure(scene: str, n_star: int, method: str, frames: int, temporal: str | N
             sim.solver.profile = True
             sim.solver.timers = {}
         stats.append(sim.step())                 # wall_ms is timed inside step: the energy below is not in it
+        if save_state and f == save_at:
+            sim.get_state().save(save_state)
         if f >= profile_from:
             work += stats[-1].particles * stats[-1].substeps
         if f > 150:
@@ -57,7 +73,7 @@ def measure(scene: str, n_star: int, method: str, frames: int, temporal: str | N
     solved = [round(s.particles * s.active_fraction) for s in st]
     model = cfg.frames_ms([s.particles for s in st], [s.active_fraction for s in st])
     return {
-        "scene": scene, "method": method, "n_star": n_star, "arch": sim.arch, "frames": frames,
+        "scene": scene, "method": method, "n_star": n_star, "arch": sim.arch, "frames": frames, "from_state": start,
         "particles_mean": float(np.mean([s.particles for s in st])), "particles_std": float(np.std([s.particles for s in st])),
         "wall_ms_median": float(np.median([s.wall_ms for s in st])), "wall_ms_mean": float(np.mean([s.wall_ms for s in st])),
         "adapt_ms_median": float(np.median([s.adapt_ms for s in st])),
@@ -155,18 +171,29 @@ def main(argv=None) -> int:
     ap.add_argument("--profile-from", type=int, default=100, help="solver phase timers from this frame on")
     ap.add_argument("--set", action="append", default=[], metavar="solver.KEY=VALUE",
                     help="a solver setting for every run (e.g. solver.cfl=0.3)")
+    ap.add_argument("--from-state", default=None, metavar="FILE",
+                    help="start every run from this saved state, converted to the method")
+    ap.add_argument("--save-state", default=None, metavar="FILE", help="save the run's state at --save-at (one method)")
+    ap.add_argument("--save-at", type=int, default=100, help="the frame --save-state saves")
     ap.add_argument("--one", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.one:
-        print(json.dumps(measure(a.scene, a.n_star, a.methods, a.frames, a.temporal, a.arch, a.profile_from, a.set)))
+        print(json.dumps(measure(a.scene, a.n_star, a.methods, a.frames, a.temporal, a.arch, a.profile_from, a.set,
+                                 a.from_state, a.save_state, a.save_at)))
         return 0
     from vipfluid.io import machine_info, write_json_atomic
     info = machine_info()
     rows = []
-    for m in a.methods.split(","):
+    methods = a.methods.split(",")
+    if a.save_state and len(methods) != 1:
+        print("--save-state: expected one method in --methods", file=sys.stderr)
+        return 2
+    for m in methods:
         cmd = [sys.executable, __file__, "--one", "--scene", a.scene, "--n-star", str(a.n_star), "--methods", m,
                "--frames", str(a.frames), "--arch", a.arch, "--profile-from", str(a.profile_from)]
         cmd += (["--temporal", a.temporal] if a.temporal else []) + [x for kv in a.set for x in ("--set", kv)]
+        cmd += (["--from-state", a.from_state] if a.from_state else [])
+        cmd += (["--save-state", a.save_state, "--save-at", str(a.save_at)] if a.save_state else [])
         r = subprocess.run(cmd, capture_output=True, text=True)
         if r.returncode != 0:
             print(f"{m}: failed\n{r.stderr[-2000:]}", file=sys.stderr)
@@ -177,7 +204,8 @@ def main(argv=None) -> int:
         # the finished methods survive an interrupted run
         write_json_atomic(Path(a.json), {"machine": info, "args": vars(a), "partial": True,
                                          "results": [{k: v for k, v in x.items() if k != "samples"} for x in rows]})
-    print(f"\nmethods benchmark, scene {a.scene}, n* {a.n_star}, {a.frames} frames, arch {a.arch}, "
+    print(f"\nmethods benchmark, scene {a.scene}, n* {a.n_star}, {a.frames} frames"
+          f"{' from ' + a.from_state if a.from_state else ''}, arch {a.arch}, "
           f"{info.get('cpu_model', '?')}, {os.environ.get('VIPFLUID_THREADS') or info['cpu_count']} threads\n")
     print(table(rows))
     out = {"machine": info, "args": vars(a), "results": [{k: v for k, v in r.items() if k != "samples"} for r in rows]}
