@@ -17,18 +17,18 @@ from vipfluid.solver.pbf import PBFSolver
 R_STAR = 0.02
 
 
-def _lattice(n=9, **cfg):
-    t = LevelTable(1, R_STAR, 1000.0, 4.2)
-    dx = t.spacing(0)
+def _lattice(n=9, level=0, n_levels=1, **cfg):
+    t = LevelTable(n_levels, R_STAR, 1000.0, 4.2)
+    dx = t.spacing(level)
     g = (np.arange(n) + 0.5) * dx + 0.2
     x = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3).astype(np.float32)
     p = Particles(len(x) + 8)
-    p.set(x, np.zeros_like(x), np.zeros(len(x), int), t)
+    p.set(x, np.zeros_like(x), np.full(len(x), level), t)
     base = dict(max_neighbors=128, gravity=(0.0, 0.0, 0.0), scorr_k=0.0, xsph_c=0.0, vorticity_epsilon=0.0,
                 wall_friction=0.0)
     base.update(cfg)
     sv = PBFSolver(p, Boundary((0, 0, 0), (1, 1, 1), [], []), t, SolverConfig(**base))
-    sv.set_level_range(0, 0)
+    sv.set_level_range(level, level)
     sv.measure_density(project=False)      # sorted once: apply_forces' own sort keeps this order
     return p, sv, p.numpy()["x"], dx
 
@@ -143,17 +143,10 @@ def test_wall_friction_draws_the_tangential_velocity_at_the_bed():
 def _bed_drag(level, layer, dt=2e-4, n=9):
     """x-momentum a lattice of one level sliding at 1 m/s on the bed loses to the friction in one
     velocity pass, per unit of floor area."""
-    t = LevelTable(2, R_STAR, 1000.0, 4.2)
-    dx = t.spacing(level)
-    g = (np.arange(n) + 0.5) * dx + 0.2
-    x = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3).astype(np.float32)
+    p, sv, x, dx = _lattice(n, level=level, n_levels=2, gravity=(0.0, -9.81, 0.0), wall_friction=150.0,
+                            wall_friction_layer=layer)
     x[:, 1] -= x[:, 1].min() - 0.5 * dx                       # the bottom layer half a spacing above y = 0
-    p = Particles(len(x) + 8)
-    p.set(x, np.zeros_like(x), np.full(len(x), level), t)
-    cfg = SolverConfig(max_neighbors=128, gravity=(0.0, -9.81, 0.0), scorr_k=0.0, xsph_c=0.0, vorticity_epsilon=0.0,
-                       wall_friction=150.0, wall_friction_layer=layer)
-    sv = PBFSolver(p, Boundary((0, 0, 0), (1, 1, 1), [], []), t, cfg)
-    sv.set_level_range(level, level)
+    p.set(x, np.zeros_like(x), np.full(len(x), level), sv.table)
     sv.measure_density(project=False)
     _set_v(p, np.tile(np.float32([1.0, 0.0, 0.0]), (len(x), 1)))
     sv.apply_forces(dt)
