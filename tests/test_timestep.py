@@ -171,7 +171,10 @@ def test_a_converted_checkpoint_gains_no_energy():
     converted state heated up while HiRes's cooled (KE 1.5-2.7x HiRes's, n* = 500, the converted
     fluid rising); now none is above 1.10x HiRes's in any of the five frames. The merges take out
     the relative motion of the merged particles (LoRes keeps about 40 % of the KE at the merge),
-    so the coarse methods sit below; none collapses (with s_corr off, LoRes fell to 0.14x)."""
+    so the coarse methods sit below; none collapses (with s_corr off, LoRes fell to 0.14x).
+    The conversion's relaxation settles s_corr's pair repulsion too (solver.convert_settle,
+    docs/decisions/conversion-settle.md): stopped on compression alone, as after a frame's
+    merges, the converted LoRes state reached 1.88x HiRes's KE in the third frame."""
     ref = Simulation("single-dam", n_star=500, method="hires")
     for _ in range(100):
         ref.step()
@@ -192,3 +195,9 @@ def test_a_converted_checkpoint_gains_no_energy():
         assert max(ratios) <= 1.10, (method, ratios)
         assert min(ratios) >= 0.35, (method, ratios)
         assert sim.outside_domain() == 0
+    fresh_taichi()
+    sim = Simulation("single-dam", n_star=500, method="lores", capacity=cap, solver={"convert_settle": 0.0})
+    sim.load_state({k: st[k] for k in ("x", "v", "level")}, time=t, frame=100)
+    for _ in range(3):
+        sim.step()
+    assert _ke(sim) / k_ref[2] > 1.3                      # compression alone: s_corr's release heats

@@ -80,6 +80,12 @@ class SolverConfig(StrictModel):
     coarsest support. The same lists (as sets); one level always uses the shared grid."""
     relax_iterations: Annotated[int, Field(ge=0, le=100)] = 10
     """Position-only projections after split/merge (adaptive methods; 0 = off)."""
+    convert_relax_iterations: Annotated[int, Field(ge=0, le=1000)] = 300
+    """Most position-only projections after a checkpoint conversion (Simulation.load_state)."""
+    convert_settle: Annotated[float, Field(ge=0, le=1)] = 0.002
+    """A conversion's relaxation runs until its mean move per iteration is at most this many
+    particle radii, s_corr's repulsion included (0: compression only, as after split/merge);
+    docs/decisions/conversion-settle.md."""
     n_levels: Annotated[int, Field(ge=1, le=8)] = 4
     jitter: Annotated[float, Field(ge=0, le=0.1)] = 0.001
     """Seeded initial lattice jitter, as a fraction of the spacing."""

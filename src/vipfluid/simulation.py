@@ -395,7 +395,8 @@ class Simulation:
         before it (δ, decaying over the blend time) and the merged ones get the XSPH boost
         (docs/decisions/eval-conversion.md). Every emitter takes up its phase from the state: its
         next layer leaves one layer spacing after the last one in the nozzle. Returns
-        {"particles", "unconverted"} (particles finer than asked: no partner within reach)."""
+        {"particles", "unconverted"} (particles finer than asked: no partner within reach) and,
+        after a conversion, "relax_iterations" (the settling projections it took)."""
         from .adaptivity.convert import coarsen
         from .state import State
         if isinstance(state, (str, Path)):
@@ -409,7 +410,7 @@ class Simulation:
         N = self.cfg.n_levels
         lo, hi = self.method.level_range(N)
         self._set_particles(x, v, level, time, frame)
-        target = np.full(len(x), lo)
+        target, relaxed = np.full(len(x), lo), 0
         if convert and self.method.adaptive:
             self.solver.relax(1)                                  # densities of this state (f_T, Eq. 6)
             target = self.evaluate_targets()
@@ -418,12 +419,16 @@ class Simulation:
         if convert and (target > level).any():
             x, v, level, made = coarsen(x, v, level, target, self.table.radius, merged=True)
             self._set_particles(x, v, level, time, frame)
-            self.solver.relax(self.cfg.relax_iterations)      # merged pairs overlap their neighbours
+            # merged pairs overlap their neighbours and s_corr's pair repulsion is out of balance:
+            # settle both without velocity (docs/decisions/conversion-settle.md)
+            self.solver.relax(self.cfg.convert_relax_iterations, settle=self.cfg.convert_settle)
+            relaxed = self.solver.relax_iterations_run
             self._blend_conversion(made)
         self._sync_emitters()
         self.initial_mass = self.solver.total_mass()
         lv = self.particles.level.to_numpy()[: self.particles.n]
-        return {"particles": int(self.particles.n), "unconverted": int(np.sum(lv < lo)) if not self.method.adaptive else 0}
+        return {"particles": int(self.particles.n), "unconverted": int(np.sum(lv < lo)) if not self.method.adaptive else 0,
+                "relax_iterations": relaxed}
 
     def _blend_conversion(self, made: np.ndarray) -> None:
         """The conversion as an event (pbf.py's blending): the state before it was a solved HiRes

@@ -166,12 +166,13 @@ def run(spec: dict) -> dict:
     return result
 
 
-COMPARE_VERSION = 3
+COMPARE_VERSION = 4
 """Version of Table 1's comparison in a result.json (``compare_version``; none: 1). 2: a fresh
 Simulation per comparison, the emitters' phase taken from the checkpoint, the conversion's
 leftovers paired and the conversion blended as an event (docs/decisions/eval-conversion.md). 3:
 the conversion's targets and XSPH boost on the particles they belong to (the relaxation's sort had
-moved them), no negative δ for under-dense particles. A run with an older comparison is compared
+moved them), no negative δ for under-dense particles. 4: the conversion's relaxation settles
+s_corr's repulsion too (docs/decisions/conversion-settle.md). A run with an older comparison is compared
 again (:func:`recompare`), its run from the initial state kept."""
 
 

@@ -597,26 +597,30 @@ class PBFSolver:
         for i in range(n):
             ref[i] = self.rho[i] * inv_rho0 - 1.0 - self.rho_off[i]
 
-    def relax(self, iterations: int) -> float:
+    def relax(self, iterations: int, settle: float = 0.0) -> float:
         """Position-only density projection (PBD pre-stabilisation): resolve the overlaps that
         split and merge leave without turning the correction into velocity, which would fling
         particles (docs/decisions/adaptivity-relaxation.md; ``AdaptivityConfig.paper()`` runs,
         and checkpoint conversion). Stops once no particle is compressed by more than
-        10 x density_tolerance. Returns the mean compression left."""
+        10 x density_tolerance and, with ``settle`` > 0, the mean move of an iteration is at most
+        ``settle`` radii (s_corr's pair repulsion settled too: a converted checkpoint released it
+        as heat, docs/decisions/conversion-settle.md), or after ``iterations``. Returns the mean
+        compression left."""
         p = self.p
         n = p.n
+        self.relax_iterations_run = 0
         if n == 0 or iterations <= 0:
             return 0.0
         self.measure_density()
         self._k_predict(n, 0.0, 0.0, 0.0, 0.0, 0, 1.0)       # x* = x again
         rho0 = self.table.rest_density
-        err = 0.0
+        err, moved, done = 0.0, float("inf"), 0
         for it in range(iterations):
             if it > 0:
                 self._k_lambda(n, rho0, self.s_ref0, self.h0, self.cfg.relaxation, self.b.n_planes, self.b.n_boxes)
             err, err_max = self._reduce_err(n, n)
             # the overlaps are local: judge them by the largest compression, not the mean
-            if err_max <= 10 * self.cfg.density_tolerance:
+            if err_max <= 10 * self.cfg.density_tolerance and (settle <= 0 or (it > 0 and moved <= settle)):
                 break
             # with s_corr a force of the velocity pass, its pair repulsion is relaxed here too (as
             # the displacement it gives over dt_ref): left in, a merged pair's overlap would turn
@@ -624,8 +628,28 @@ class PBFSolver:
             kc = self.cfg.scorr_k * self.lam_ref0 if self.cfg.scorr_mode == "force" else 0.0
             self._k_delta(n, rho0, kc, self.h0, self.cfg.scorr_dq, self.b.n_planes, self.b.n_boxes)
             self._k_apply(n, self.b.n_planes, self.b.n_boxes)
+            done += 1
+            if settle > 0:
+                moved = self._mean_move(n)
         self._k_commit_positions(n)
+        self.relax_iterations_run = done
         return err
+
+    def _mean_move(self, n: int) -> float:
+        """Mean |Δx_i| / r_i of the last projection (relax's settle criterion)."""
+        nb = (n + RED_BLOCK - 1) // RED_BLOCK
+        self._k_reduce_move(n, nb)
+        return float(self._red_a.to_numpy()[:nb].astype(np.float64).sum() / max(n, 1))
+
+    @ti.kernel
+    def _k_reduce_move(self, n: ti.i32, nb: ti.i32):
+        for b in range(nb):
+            s = 0.0
+            for k in range(RED_BLOCK):
+                i = b * RED_BLOCK + k
+                if i < n:
+                    s += self.dx[i].norm() / self.p.r[i]
+            self._red_a[b] = s
 
     def set_active(self, mask: np.ndarray | None) -> None:
         """Alg. 3's activation toggle for the next substeps: ``mask`` (n,) bool/int, nonzero =
