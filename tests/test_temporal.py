@@ -310,3 +310,31 @@ def test_unsolved_particles_take_the_reaction_of_their_solved_neighbours():
     scale = (d["m"].astype(np.float64) * np.linalg.norm(d["v"], axis=1)).sum()
     assert scale > 0
     assert np.abs(mom).max() <= 1e-4 * scale, (mom, scale)
+
+
+def test_an_unsolved_particle_takes_no_grid_velocity_into_a_solid():
+    """Alg. 3 l. 15 near a wall (docs/decisions/temporal-no-inflow.md): a coarse cell's mean
+    carries the surge past the far wall into it; an unsolved particle there took it, was projected
+    back each substep and packed its solved neighbours against the wall (single-dam n* = 2000 under
+    tau < 0: 18.4 m/s against vip's 10.7). Within its support of a solid the component into it goes;
+    tangential motion and motion away from it stay, and farther than h nothing changes."""
+    import taichi as ti
+    from vipfluid.solver.boundary import Boundary
+    b = Boundary((0, 0, 0), (1, 1, 1), boxes=[((0.4, 0.0, 0.4), (0.6, 0.5, 0.6))])
+    out = ti.Vector.field(3, ti.f32, 5)
+
+    @ti.kernel
+    def k(h: ti.f32):
+        xs = ti.Matrix([[0.98, 0.5, 0.5], [0.98, 0.5, 0.5], [0.5, 0.52, 0.5], [0.9, 0.5, 0.5], [0.38, 0.2, 0.5]])
+        vs = ti.Matrix([[3.0, 1.0, 0.0], [-3.0, 1.0, 0.0], [0.0, -2.0, 0.5], [3.0, 0.0, 0.0], [2.0, -1.0, 0.0]])
+        for i in ti.static(range(5)):
+            out[i] = b.no_inflow(ti.Vector([xs[i, 0], xs[i, 1], xs[i, 2]]), ti.Vector([vs[i, 0], vs[i, 1], vs[i, 2]]),
+                                 h, b.n_planes, b.n_boxes)
+
+    k(0.05)
+    v = out.to_numpy()
+    assert v[0] == pytest.approx([0.0, 1.0, 0.0])       # into the x = 1 wall: gone, the slide kept
+    assert v[1] == pytest.approx([-3.0, 1.0, 0.0])      # away from it: kept
+    assert v[2] == pytest.approx([0.0, 0.0, 0.5])       # down onto the box's top: gone
+    assert v[3] == pytest.approx([3.0, 0.0, 0.0])       # 0.1 from the wall, h = 0.05: untouched
+    assert v[4] == pytest.approx([0.0, -1.0, 0.0])      # into the box's side face: gone; the floor is 0.2 away

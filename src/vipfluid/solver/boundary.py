@@ -132,6 +132,24 @@ class Boundary:
         return v
 
     @ti.func
+    def no_inflow(self, x, v, h: ti.f32, n_planes: ti.i32, n_boxes: ti.i32):
+        """v without its component into any solid closer than h (the no-penetration condition
+        of a grid velocity: an unsolved particle's, Alg. 3 l. 15, docs/decisions/temporal-no-inflow.md)."""
+        for k in range(n_planes + n_boxes):
+            n = ti.Vector([0.0, 0.0, 0.0])
+            d = 0.0
+            if k < n_planes:
+                pl = self.plane[k]
+                n = ti.Vector([pl[0], pl[1], pl[2]])
+                d = n.dot(x) - pl[3]
+            else:
+                d, n = self._box_sdf(k - n_planes, x)
+            vn = v.dot(n)
+            if d < h and vn < 0.0:
+                v -= vn * n
+        return v
+
+    @ti.func
     def project(self, x, eps: ti.f32, n_planes: ti.i32, n_boxes: ti.i32):
         """Move x out of every solid to at least ``eps`` on the fluid side."""
         for k in range(n_boxes):

@@ -136,6 +136,7 @@ class PBFSolver:
         self._pending_blend = None
         self.deferred_blends = 0      # blends completed inside a substep (tests, benchmarks)
         self.passive = None           # object with splat(n, ...) and a ti.func sample_confident(x, level, m_min)
+        self.passive_no_inflow = True  # TemporalConfig.passive_no_inflow (compiled into _k_passive)
         # h_i^a and h_i^-a of the pair support h_ij = h_i^(1-a) h_j^a (kernels.PAIR_EXP), per
         # particle after each sort: a pair needs two products, not a pow (benchmarks/NOTES.md §8)
         self.hq = ti.field(ti.f32, c)
@@ -936,7 +937,8 @@ class PBFSolver:
     def _k_passive(self, n: ti.i32, dt: ti.f32, n_planes: ti.i32, n_boxes: ti.i32):
         """Alg. 3 l. 15: an inactive particle takes the grid velocity at its position and level and
         moves with it; where the grid's cells hold less than PASSIVE_MIN_SAMPLES solved particles'
-        mass it keeps that share of its own velocity (gravity included)."""
+        mass it keeps that share of its own velocity (gravity included); within its support of a
+        solid it takes no velocity into it (docs/decisions/temporal-no-inflow.md)."""
         for i in range(n):
             if self.active[i] == 0:
                 # where the grid holds less than a few solved particles' mass the particle keeps
@@ -944,6 +946,10 @@ class PBFSolver:
                 vg, beta = self.passive.sample_confident(self.p.x[i], self.p.level[i],
                                                          PASSIVE_MIN_SAMPLES * self.p.m[i])
                 v = beta * vg + (1.0 - beta) * self.p.v[i]
+                if ti.static(self.passive_no_inflow):
+                    # a cell's mean carries the flow past a wall into it (the surge's +x at the far
+                    # wall): within its support the particle takes none of it into the solid
+                    v = self.b.no_inflow(self.p.x[i], v, self.p.h[i], n_planes, n_boxes)
                 # plus the displacement its solved neighbours' constraints gave it this substep
                 corr = self.xp[i] - (self.p.x[i] + dt * self.p.v[i])
                 v += corr / dt

@@ -33,6 +33,10 @@ class TemporalConfig(StrictModel):
     grid: tuple[Annotated[int, Field(ge=1, le=256)], Annotated[int, Field(ge=1, le=256)],
                 Annotated[int, Field(ge=1, le=256)]] = (10, 10, 10)
     """Cells of the coarse velocity / kinetic-energy grids over the domain (§4.3: 10 x 10 x 10)."""
+    passive_no_inflow: bool = True
+    """Alg. 3 l. 15: an unsolved particle within its support of a solid takes no grid velocity
+    into it (a cell's mean carries the flow past a wall into it; docs/decisions/temporal-no-inflow.md);
+    False: the cell's mean as it is."""
     clock: Literal["model", "wall"] = "model"
     """Frame clock feeding Eq. 11: ``model`` (deterministic cost model below) or ``wall`` (measured)."""
     clock_c0_ms: Annotated[float, Field(ge=0.0, le=1.0e6)] = PAPER_GPU_CLOCK["clock_c0_ms"]

@@ -64,6 +64,7 @@ class TemporalController:
         self.seed = int(seed)
         self.grid = CoarseGrid(lo, hi, cfg.grid, table.n_levels)
         solver.passive = self.grid
+        solver.passive_no_inflow = bool(cfg.passive_no_inflow)
         # Alg. 3 l. 16: "pause the splitting behaviour of i* for the next frame". The activation
         # toggle itself is cleared before the next frame's events (measure_density solves every
         # particle), so the frame's unsolved particles are marked in a field of their own; it
