@@ -106,6 +106,19 @@ class Boundary:
         return rho, grad
 
     @ti.func
+    def _solid(self, k, x, n_planes: ti.i32):
+        """(signed distance, outward normal) of solid k at x: planes first, then boxes."""
+        n = ti.Vector([0.0, 0.0, 0.0])
+        d = 0.0
+        if k < n_planes:
+            pl = self.plane[k]
+            n = ti.Vector([pl[0], pl[1], pl[2]])
+            d = n.dot(x) - pl[3]
+        else:
+            d, n = self._box_sdf(k - n_planes, x)
+        return d, n
+
+    @ti.func
     def friction(self, x, v, h: ti.f32, k_dt: ti.f32, down, n_planes: ti.i32, n_boxes: ti.i32):
         """Bed friction: damp the tangential velocity over floors, v_t *= exp(-k dt c f).
 
@@ -115,14 +128,7 @@ class Boundary:
         tip (Dressler 1952); walls stay free-slip so fluid does not cling to them
         (docs/decisions/wall-friction.md). k_dt = k * dt."""
         for k in range(n_planes + n_boxes):
-            n = ti.Vector([0.0, 0.0, 0.0])
-            d = 0.0
-            if k < n_planes:
-                pl = self.plane[k]
-                n = ti.Vector([pl[0], pl[1], pl[2]])
-                d = n.dot(x) - pl[3]
-            else:
-                d, n = self._box_sdf(k - n_planes, x)
+            d, n = self._solid(k, x, n_planes)
             f = ti.max(-n.dot(down), 0.0)
             if d < h and f > 0.0:
                 c = ti.min(2.0 * wall_fraction_ti(d, h), 1.0)
@@ -136,14 +142,7 @@ class Boundary:
         """v without its component into any solid closer than h (the no-penetration condition
         of a grid velocity: an unsolved particle's, Alg. 3 l. 15, docs/decisions/temporal-no-inflow.md)."""
         for k in range(n_planes + n_boxes):
-            n = ti.Vector([0.0, 0.0, 0.0])
-            d = 0.0
-            if k < n_planes:
-                pl = self.plane[k]
-                n = ti.Vector([pl[0], pl[1], pl[2]])
-                d = n.dot(x) - pl[3]
-            else:
-                d, n = self._box_sdf(k - n_planes, x)
+            d, n = self._solid(k, x, n_planes)
             vn = v.dot(n)
             if d < h and vn < 0.0:
                 v -= vn * n
