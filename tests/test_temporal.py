@@ -160,13 +160,23 @@ def test_activation_probability_and_sampling():
 def _run(method, frames, temporal=None, n_star=250):
     sim = Simulation("single-dam", n_star=n_star, method=method, view_size=(160, 90), temporal=temporal)
     out = []
+    by_restab = [0]        # lists the restabilisation reused (the pre-pass's of the same frame)
+    if sim.tsp is not None:
+        restabilise = sim.tsp.restabilise
+
+        def counted():
+            r0 = sim.solver.reused_lists
+            it = restabilise()
+            by_restab[0] += sim.solver.reused_lists - r0
+            return it
+        sim.tsp.restabilise = counted
     for _ in range(frames):
         s = sim.step()
         n = sim.particles.n
         d = sim.particles.numpy()
         out.append((s, dict(sim.tsp.last) if sim.tsp else None, int(sim.solver.grid.n_nbr.to_numpy()[:n].sum()),
                     {"pid": d["pid"], "level": d["level"], "active": sim.solver.active.to_numpy()[:n].copy(),
-                     "reused": sim.solver.reused_lists}))
+                     "reused": sim.solver.reused_lists - by_restab[0]}))
     return sim, out
 
 
@@ -338,3 +348,39 @@ def test_an_unsolved_particle_takes_no_grid_velocity_into_a_solid():
     assert v[2] == pytest.approx([0.0, 0.0, 0.5])       # down onto the box's top: gone
     assert v[3] == pytest.approx([3.0, 0.0, 0.0])       # 0.1 from the wall, h = 0.05: untouched
     assert v[4] == pytest.approx([0.0, -1.0, 0.0])      # into the box's side face: gone; the floor is 0.2 away
+
+
+
+def _ke_run(n_star, frames, method, temporal=None):
+    sim = Simulation("single-dam", n_star=n_star, method=method, view_size=(160, 90), temporal=temporal)
+    ke, vmax, restab = [], 0.0, []
+    for _ in range(frames):
+        s = sim.step()
+        n = sim.particles.n
+        v = sim.particles.v.to_numpy()[:n].astype(np.float64)
+        ke.append(0.5 * float((sim.particles.m.to_numpy()[:n] * (v * v).sum(1)).sum()))
+        vmax = max(vmax, s.max_speed)
+        restab.append(s.restabilise_iterations)
+    return np.array(ke), vmax, restab
+
+
+@pytest.mark.slow
+def test_unsolved_particles_neither_damp_nor_heat_the_flow():
+    """Alg. 3 l. 15 (docs/decisions/temporal-passive-velocity.md): an unsolved particle keeps its
+    own velocity, and the compression it gathers without a constraint of its own is taken out,
+    position only, before the next frame. Under tau < 0 (a 100 ms model clock, ~72 % solved) the
+    dam break keeps vip's energy (n* = 1000, frames 71-90: 0.96x when written). The paper's
+    literal reading, the coarse grid's mean replacing the velocity at every substep, damps it
+    (0.26x); the own velocity without the restabilisation blows up (232 m/s by frame 90)."""
+    clock = {"clock_c0_ms": 100.0}
+    vip, vmax_vip, _ = _ke_run(1000, 90, "vip")
+    tsp, vmax_tsp, restab = _ke_run(1000, 90, "vip-tsp", clock)
+    pic, _, _ = _ke_run(1000, 90, "vip-tsp", {**clock, "grid_share": 1.0, "restabilise": False})
+    late = slice(70, 90)
+    r_tsp, r_pic = tsp[late].mean() / vip[late].mean(), pic[late].mean() / vip[late].mean()
+    assert 0.8 < r_tsp < 1.25, (r_tsp, r_pic)
+    assert r_pic < 0.5, r_pic                       # the test tells the two readings apart
+    assert vmax_tsp < 1.5 * vmax_vip, (vmax_tsp, vmax_vip)
+    assert max(restab) > 0 and restab[0] == 0       # it ran, and only after a frame left some unsolved
+    _, vmax_raw, _ = _ke_run(1000, 30, "vip-tsp", {**clock, "restabilise": False})
+    assert vmax_raw > 2.0 * vmax_vip, (vmax_raw, vmax_vip)

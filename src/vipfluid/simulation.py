@@ -54,6 +54,7 @@ class FrameStats:
     tau: float = float("nan")       # Eq. 11 over the window before this frame (what Alg. 3 decided on)
     beta: float = 1.0               # Alg. 3 l. 8 (1: every particle solved)
     active_fraction: float = 1.0    # solved particles / live particles at the start of the frame
+    restabilise_iterations: int = 0  # position-only iterations before the frame (vip-tsp after unsolved ones)
 
     def row(self) -> dict:
         return asdict(self)
@@ -211,7 +212,7 @@ class Simulation:
         if self.method.temporal:
             from .temporal.controller import TemporalController
             self.tsp = TemporalController(self.temporal_cfg, self.particles, self.solver, self.adapt, self.table,
-                                          lo, hi, self.seed)
+                                          lo, hi, self.seed, self.cfg.frame_dt)
         self.adapt_timings: dict[str, float] = {}
 
     def _adapt_frame(self) -> dict:
@@ -324,6 +325,7 @@ class Simulation:
             ad = self._adapt_frame()
             adapt_ms = (time.perf_counter() - ta) * 1e3
         tau = self.clock.window.state().tau
+        restab = self.tsp.restabilise() if self.tsp is not None else 0
         tp = self.tsp.begin_frame(tau) if self.tsp is not None else {"beta": 1.0, "active_fraction": 1.0}
         solved = self.particles.n - self.solver.n_inactive
         remaining = cfg.frame_dt
@@ -380,7 +382,7 @@ class Simulation:
                           ";".join(str(int(c)) for c in per), ad.get("s_mean", nan), ad.get("s_max", nan),
                           ad.get("f_a_mean", nan), ad.get("f_m_mean", nan), ad.get("f_T_mean", nan),
                           int(ad.get("splits", 0)), int(ad.get("merges", 0)), adapt_ms, self.temporal_cfg.clock,
-                          clock_ms, tau, tp["beta"], tp["active_fraction"])
+                          clock_ms, tau, tp["beta"], tp["active_fraction"], restab)
 
     def load_state(self, state, time: float | None = None, frame: int | None = None, convert: bool = True) -> dict:
         """Replace the particles with ``state`` (x, v, level as from :meth:`state`, or a

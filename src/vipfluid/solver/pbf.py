@@ -27,6 +27,7 @@ docs/decisions/density-kernel.md). δ_i is the density offset of an adaptivity e
 it, and δ_i decays over ``blend_time`` (docs/decisions/adaptivity-blending.md).
 """
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -137,6 +138,7 @@ class PBFSolver:
         self.deferred_blends = 0      # blends completed inside a substep (tests, benchmarks)
         self.passive = None           # object with splat(n, ...) and a ti.func sample_confident(x, level, m_min)
         self.passive_no_inflow = True  # TemporalConfig.passive_no_inflow (compiled into _k_passive)
+        self.passive_rate = math.inf   # per second: the grid's share in a substep is 1 - exp(-rate dt)
         # h_i^a and h_i^-a of the pair support h_ij = h_i^(1-a) h_j^a (kernels.PAIR_EXP), per
         # particle after each sort: a pair needs two products, not a pow (benchmarks/NOTES.md §8)
         self.hq = ti.field(ti.f32, c)
@@ -320,9 +322,12 @@ class PBFSolver:
         # XSPH per substep, or per dt_ref of simulated time (exponential in dt: a blend <= 1)
         self._k_velocity(n, 1.0 / dt, cfg.xsph_c, self._xsph_rate(dt))
         if self.n_inactive:
-            # Alg. 3 l. 13-15: solved velocities to the grid, grid velocities to the others
-            self.passive.splat(n, self.p.x, self.p.v, self.p.m, self.p.level, self.active, 1)
-            self._k_passive(n, dt, self.b.n_planes, self.b.n_boxes)
+            # Alg. 3 l. 13-15: solved velocities to the grid, the grid's share to the others (none
+            # by default: the frame's end downsamples for the next F_pim, temporal/controller.py)
+            share = 1.0 if math.isinf(self.passive_rate) else 1.0 - math.exp(-self.passive_rate * dt)
+            if share > 0.0:
+                self.passive.splat(n, self.p.x, self.p.v, self.p.m, self.p.level, self.active, 1)
+            self._k_passive(n, dt, share, self.b.n_planes, self.b.n_boxes)
         self._velocity_pass(n, dt, k_force)
         self._tick("velocity")
         return SubstepStats(dt, it, err_mean, err_max, max_nbr, removed)
@@ -598,21 +603,22 @@ class PBFSolver:
         for i in range(n):
             ref[i] = self.rho[i] * inv_rho0 - 1.0 - self.rho_off[i]
 
-    def relax(self, iterations: int, settle: float = 0.0) -> float:
+    def relax(self, iterations: int, settle: float = 0.0, reuse: bool = False) -> float:
         """Position-only density projection (PBD pre-stabilisation): resolve the overlaps that
         split and merge leave without turning the correction into velocity, which would fling
         particles (docs/decisions/adaptivity-relaxation.md; ``AdaptivityConfig.paper()`` runs,
         and checkpoint conversion). Stops once no particle is compressed by more than
         10 x density_tolerance and, with ``settle`` > 0, the mean move of an iteration is at most
         ``settle`` radii (s_corr's pair repulsion settled too: a converted checkpoint released it
-        as heat, docs/decisions/conversion-settle.md), or after ``iterations``. Returns the mean
-        compression left."""
+        as heat, docs/decisions/conversion-settle.md), or after ``iterations``. ``reuse``:
+        measure_density's (vip-tsp's restabilisation, docs/decisions/temporal-passive-velocity.md).
+        Returns the mean compression left."""
         p = self.p
         n = p.n
         self.relax_iterations_run = 0
         if n == 0 or iterations <= 0:
             return 0.0
-        self.measure_density()
+        self.measure_density(reuse=reuse)
         self._k_predict(n, 0.0, 0.0, 0.0, 0.0, 0, 1.0)       # x* = x again
         rho0 = self.table.rest_density
         err, moved, done = 0.0, float("inf"), 0
@@ -905,10 +911,6 @@ class PBFSolver:
         v_i + dt (a - f_scorr/ρ0) + dv and the forces' velocity filters, into ``v2``."""
         for i in range(n):
             inv_wdq = 1.0 / (1.0 - dq * dq)   # in the loop, as before: hoisted, the bits change (fast math)
-            if self.active[i] == 0:    # grid velocity, kept as it is (Alg. 3 l. 15)
-                self.v2[i] = self.p.v[i]
-                self.omega[i] = ti.Vector([0.0, 0.0, 0.0])
-                continue
             vi = self.p.v[i]
             hi = self.p.h[i]
             ret = self._pass_type(0)
@@ -925,6 +927,15 @@ class PBFSolver:
             ret.ghat = ti.Vector([gx, gy, gz])
             ret.n_planes = n_planes
             ret.n_boxes = n_boxes
+            if self.active[i] == 0:
+                # not solved (Alg. 3): no neighbour walk; the forces' per-particle filters (the bed
+                # friction) still act on its velocity (docs/decisions/temporal-passive-velocity.md)
+                vu = vi
+                for f in ti.static(self.forces):
+                    vu = f.correct(i, ret, vu)
+                self.v2[i] = vu
+                self.omega[i] = ti.Vector([0.0, 0.0, 0.0])
+                continue
             self.grid.for_all_neighbors(i, self._task_velocity, ret)
             for f in ti.static(self.forces):
                 f.finish(i, ret)
@@ -934,22 +945,26 @@ class PBFSolver:
             self.v2[i] = vnew
 
     @ti.kernel
-    def _k_passive(self, n: ti.i32, dt: ti.f32, n_planes: ti.i32, n_boxes: ti.i32):
-        """Alg. 3 l. 15: an inactive particle takes the grid velocity at its position and level and
-        moves with it; where the grid's cells hold less than PASSIVE_MIN_SAMPLES solved particles'
-        mass it keeps that share of its own velocity (gravity included); within its support of a
-        solid it takes no velocity into it (docs/decisions/temporal-no-inflow.md)."""
+    def _k_passive(self, n: ti.i32, dt: ti.f32, share: ti.f32, n_planes: ti.i32, n_boxes: ti.i32):
+        """Alg. 3 l. 15: an inactive particle takes ``share`` of the grid velocity at its position
+        and level (TemporalConfig.grid_share, per substep) and keeps the rest of its own (gravity
+        included); where the grid's cells hold less than PASSIVE_MIN_SAMPLES solved particles'
+        mass the grid's share shrinks with it; within its support of a solid it takes no velocity
+        into it (docs/decisions/temporal-no-inflow.md, temporal-passive-velocity.md)."""
         for i in range(n):
             if self.active[i] == 0:
                 # where the grid holds less than a few solved particles' mass the particle keeps
                 # part of its own (predicted) velocity: a one-particle cell is no flow average
-                vg, beta = self.passive.sample_confident(self.p.x[i], self.p.level[i],
-                                                         PASSIVE_MIN_SAMPLES * self.p.m[i])
-                v = beta * vg + (1.0 - beta) * self.p.v[i]
-                if ti.static(self.passive_no_inflow):
-                    # a cell's mean carries the flow past a wall into it (the surge's +x at the far
-                    # wall): within its support the particle takes none of it into the solid
-                    v = self.b.no_inflow(self.p.x[i], v, self.p.h[i], n_planes, n_boxes)
+                v = self.p.v[i]
+                if share > 0.0:
+                    vg, beta = self.passive.sample_confident(self.p.x[i], self.p.level[i],
+                                                             PASSIVE_MIN_SAMPLES * self.p.m[i])
+                    if ti.static(self.passive_no_inflow):
+                        # a cell's mean carries the flow past a wall into it (the surge's +x at the
+                        # far wall): within its support the particle takes none of it into the solid
+                        vg = self.b.no_inflow(self.p.x[i], vg, self.p.h[i], n_planes, n_boxes)
+                    a = share * beta
+                    v = a * vg + (1.0 - a) * v
                 # plus the displacement its solved neighbours' constraints gave it this substep
                 corr = self.xp[i] - (self.p.x[i] + dt * self.p.v[i])
                 v += corr / dt

@@ -37,6 +37,19 @@ class TemporalConfig(StrictModel):
     """Alg. 3 l. 15: an unsolved particle within its support of a solid takes no grid velocity
     into it (a cell's mean carries the flow past a wall into it; docs/decisions/temporal-no-inflow.md);
     False: the cell's mean as it is."""
+    grid_share: Annotated[float, Field(ge=0.0, le=1.0)] = 0.0
+    """Alg. 3 l. 15: the share of the coarse grid's velocity in an unsolved particle's velocity over
+    one frame (per substep 1 - (1 - share)^(dt/frame_dt)); the rest is its own, gravity and its
+    solved neighbours' reactions included. 1: the grid's trilinear mean replaces it at every
+    substep (PIC, the reading before 2026-12-24: it damped single-dam to an eighth of vip's energy);
+    0: it keeps its own (docs/decisions/temporal-passive-velocity.md)."""
+    restabilise: bool = True
+    """At the start of a frame after one with unsolved particles, a position-only density
+    projection (PBD pre-stabilisation) removes the compression they gathered with no constraint of
+    their own; solved in a substep, it turned into velocity (docs/decisions/temporal-passive-velocity.md)."""
+    restabilise_iterations: Annotated[int, Field(ge=1, le=1000)] = 4
+    """The most iterations of that projection; it stops once no particle is compressed by more than
+    10 x solver.density_tolerance."""
     clock: Literal["model", "wall"] = "model"
     """Frame clock feeding Eq. 11: ``model`` (deterministic cost model below) or ``wall`` (measured)."""
     clock_c0_ms: Annotated[float, Field(ge=0.0, le=1.0e6)] = PAPER_GPU_CLOCK["clock_c0_ms"]

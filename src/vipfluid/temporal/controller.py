@@ -58,13 +58,18 @@ class FrameClock:
 class TemporalController:
     """Owns the coarse grids and the activation toggle of one simulation (method ``vip-tsp``)."""
 
-    def __init__(self, cfg: TemporalConfig, particles, solver, adapt, table, lo, hi, seed: int):
+    def __init__(self, cfg: TemporalConfig, particles, solver, adapt, table, lo, hi, seed: int,
+                 frame_dt: float):
         self.cfg = cfg
         self.p, self.solver, self.adapt, self.table = particles, solver, adapt, table
         self.seed = int(seed)
         self.grid = CoarseGrid(lo, hi, cfg.grid, table.n_levels)
         solver.passive = self.grid
         solver.passive_no_inflow = bool(cfg.passive_no_inflow)
+        share = float(cfg.grid_share)
+        # the grid's share over one frame as a rate, so that a frame takes the same at any substep
+        solver.passive_rate = math.inf if share >= 1.0 else -math.log1p(-share) / float(frame_dt)
+        self.had_unsolved = False     # last frame left particles unsolved (restabilise)
         # Alg. 3 l. 16: "pause the splitting behaviour of i* for the next frame". The activation
         # toggle itself is cleared before the next frame's events (measure_density solves every
         # particle), so the frame's unsolved particles are marked in a field of their own; it
@@ -83,12 +88,13 @@ class TemporalController:
         registry)."""
         from ..solver.particles import save_fields
         save_fields(arrays, "temporal.grid", self.grid, self._GRID)
-        return {"frame": self.frame, "last": dict(self.last)}
+        return {"frame": self.frame, "last": dict(self.last), "had_unsolved": bool(self.had_unsolved)}
 
     def load_state_dict(self, d: dict, arrays: dict) -> None:
         from ..solver.particles import load_fields
         load_fields(arrays, "temporal.grid", self.grid, self._GRID)
         self.frame, self.last = int(d["frame"]), dict(d["last"])
+        self.had_unsolved = bool(d.get("had_unsolved", False))
 
     def carry_saliency(self, s_field, n: int) -> None:
         """s of this frame into the particles' carried scalar (it follows split and merge)."""
@@ -99,6 +105,18 @@ class TemporalController:
         """Alg. 3 l. 16: last frame's inactive particles do not split in this frame."""
         if n:
             _k_pause_splits(n, self.paused, self.p.level, target)
+
+    def restabilise(self) -> int:
+        """Before a frame: where the last one left particles unsolved, a position-only density
+        projection (``PBFSolver.relax``, PBD pre-stabilisation) takes out the compression they
+        gathered with no constraint of their own, so that solving them does not turn it into
+        velocity (docs/decisions/temporal-passive-velocity.md). Returns its iterations."""
+        if not (self.cfg.restabilise and self.had_unsolved and self.p.n):
+            return 0
+        # every particle's constraint, s_corr's displacement in it (an unsolved pair had no s_corr
+        # either), on the pre-pass's lists where no event changed the set since
+        self.solver.relax(self.cfg.restabilise_iterations, reuse=True)
+        return int(self.solver.relax_iterations_run)
 
     def begin_frame(self, tau: float) -> dict:
         """Choose this frame's active set from tau (Eq. 11) and return tau, beta, p_mean."""
@@ -123,6 +141,7 @@ class TemporalController:
         """Downsample the solved velocities and every particle's kinetic energy (l. 4-5, 13, 17),
         and mark this frame's unsolved particles for l. 16."""
         p = self.p
+        self.had_unsolved = self.solver.n_inactive > 0
         if p.n:
             _k_mark_unsolved(p.n, self.solver.active, self.paused)
         self.grid.splat(p.n, p.x, p.v, p.m, p.level, self.solver.active, 1)
