@@ -132,6 +132,7 @@ def test_xsph_blends_velocities_at_a_rate_per_second():
     assert np.linalg.norm(out[16] - out[4]) < 0.1 * smooth4, (np.linalg.norm(out[16] - out[4]), smooth4)
 
 
+@pytest.mark.slow   # 44 s; "the same flow at two time steps" stays in make test (docs/decisions/test-suite-time.md)
 def test_a_resting_column_stays_at_rest_at_any_substep_count():
     """A settled column held at 1, 4 and 16 substeps a frame: kinetic energy below 1e-4 J per
     particle, no clumping at the free surface (nearest neighbour of the top layers >= 0.8 of the
