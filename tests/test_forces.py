@@ -154,6 +154,7 @@ def _bed_drag(level, layer, dt=2e-4, n=9):
     return float((d["m"] * (1.0 - d["v"][:, 0])).sum()) / (n * dx) ** 2
 
 
+@pytest.mark.slow   # 16 s, not one of the brief's physics checks (docs/decisions/test-suite-time.md)
 def test_bed_friction_drags_a_floor_alike_at_every_level():
     """wall_friction_layer "level" (docs/decisions/wall-friction-level.md): k h_0/h_i, so a
     lattice of level 1 on the bed loses the momentum per unit of floor that one of level 0 does;

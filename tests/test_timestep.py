@@ -110,6 +110,7 @@ def test_unsolved_and_solved_particles_take_dt_consistent_reactions():
     assert np.abs(a1 - g).max() < 0.5 * G          # and close to free fall (s_corr as a force is small)
 
 
+@pytest.mark.slow   # 12 s, not one of the brief's physics checks (docs/decisions/test-suite-time.md)
 def test_xsph_blends_velocities_at_a_rate_per_second():
     """XSPH over one frame at 4 and at 16 substeps: the same smoothing of a random velocity field
     (a blend per substep smooths 4x more at 16 substeps)."""
