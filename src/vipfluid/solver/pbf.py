@@ -953,10 +953,10 @@ class PBFSolver:
         into it (docs/decisions/temporal-no-inflow.md, temporal-passive-velocity.md)."""
         for i in range(n):
             if self.active[i] == 0:
-                # where the grid holds less than a few solved particles' mass the particle keeps
-                # part of its own (predicted) velocity: a one-particle cell is no flow average
-                v = self.p.v[i]
+                v = self.p.v[i]             # its own (predicted) velocity
                 if share > 0.0:
+                    # where the grid holds less than a few solved particles' mass the grid's share
+                    # shrinks (beta < 1): a one-particle cell is no flow average
                     vg, beta = self.passive.sample_confident(self.p.x[i], self.p.level[i],
                                                              PASSIVE_MIN_SAMPLES * self.p.m[i])
                     if ti.static(self.passive_no_inflow):
