@@ -71,7 +71,7 @@ def measure(scene: str, n_star: int, method: str, frames: int, temporal: str | N
     cfg = sim.temporal_cfg
     st = stats[1:]
     solved = [round(s.particles * s.active_fraction) for s in st]
-    model = cfg.frames_ms([s.particles for s in st], [s.active_fraction for s in st])
+    model = cfg.frames_ms([s.particles for s in st], [s.active_fraction for s in st], [s.frame for s in st], sim.seed)
     return {
         "scene": scene, "method": method, "n_star": n_star, "arch": sim.arch, "frames": frames, "from_state": start,
         "particles_mean": float(np.mean([s.particles for s in st])), "particles_std": float(np.std([s.particles for s in st])),

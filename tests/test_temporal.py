@@ -8,7 +8,7 @@ from conftest import fresh_taichi
 
 from vipfluid import Simulation
 from vipfluid.config import ConfigError
-from vipfluid.temporal import FrameRateWindow, TemporalConfig, beta, contour_mu, tau
+from vipfluid.temporal import PAPER_A, PAPER_B, FrameRateWindow, TemporalConfig, beta, contour_mu, frame_rate_stats, tau
 from vipfluid.temporal.importance import activation_probability, cell_importance, sample_active
 
 # two threads even under an xdist worker: the bit-for-bit test below is what caught a
@@ -36,10 +36,55 @@ def test_frame_rate_window():
         w.push(ms)
     fps = np.array([50.0, 100.0, 50.0, 25.0])     # the last four frames
     st = w.state()
-    assert st.frames == 4 and st.mu == pytest.approx(fps.mean()) and st.delta == pytest.approx(fps.std())
-    assert st.tau == pytest.approx(tau(fps.mean(), fps.std()))
+    mu = 4 / ((20.0 + 10.0 + 20.0 + 40.0) / 1000.0)   # frames over their time, not the rates' mean (56.25)
+    assert mu == pytest.approx(44.444, abs=1e-3)
+    assert st.frames == 4 and st.mu == pytest.approx(mu) and st.delta == pytest.approx(fps.std())
+    assert st.tau == pytest.approx(tau(mu, fps.std()))
     with pytest.raises(ValueError, match="frame time"):
         w.push(0.0)
+
+
+def test_the_mean_frame_rate_is_the_papers_frames_over_time():
+    """Table 2's tau is Eq. 11 at mu = 1000 / (mean ms): HiRes SingleDam 16k, 36.6 ms, 7.2 fps -> -0.03."""
+    from vipfluid.eval.paper import TABLE2
+    for row in TABLE2.values():
+        for ms, d, t in zip(row["ms"], row["fps_std"], row["tau"], strict=True):
+            assert tau(1000.0 / ms, d) == pytest.approx(t, abs=0.02)
+    st = frame_rate_stats([36.6] * 10, PAPER_A, PAPER_B)
+    assert st["fps_mean"] == pytest.approx(1000 / 36.6)
+
+
+def test_the_model_clock_s_noise_reproduces_the_papers_constant_count_runs():
+    """The timing noise (docs/decisions/temporal-clock-noise.md), fitted to the fps deltas of the
+    paper's LoRes and HiRes runs: over 3000 frames at each of their 12 frame times it gives their
+    delta within 4.5 fps (the largest gap is 4.0, Faucet 16k HiRes: 6.4 against the paper's 10.4) and
+    the sign of their tau but where the paper's is within 1 fps of 0; mean-preserving; seeded by
+    (seed, frame) alone; off at 0 it is the deterministic line."""
+    from vipfluid.eval.paper import TABLE2
+    tc = TemporalConfig()
+    frames = np.arange(1, 3001)
+    deltas = []
+    for row in TABLE2.values():
+        for j in (0, 4):                      # LoRes, HiRes: constant counts
+            ms = row["ms"][j]
+            n = (ms - tc.clock_c0_ms) / (1e-3 * (tc.clock_c1_us + tc.clock_c2_us))
+            t = tc.frames_ms(np.full(len(frames), n), np.ones(len(frames)), frames, 0)
+            assert t.mean() == pytest.approx(ms, rel=0.01)
+            st = frame_rate_stats(t, tc.ptpe_a, tc.ptpe_b)
+            assert abs(st["fps_std"] - row["fps_std"][j]) < 4.5
+            deltas.append((st["fps_std"], row["fps_std"][j]))
+            if abs(row["tau"][j]) > 1.0:
+                assert np.sign(st["tau"]) == np.sign(row["tau"][j])
+    ours, paper = np.array(deltas).T
+    assert abs(ours.mean() - paper.mean()) < 0.5
+    # seeded: the same (seed, frame) the same factor, another seed another sequence
+    a = tc.frames_ms([1e5] * 50, [1.0] * 50, np.arange(50), 3)
+    assert np.array_equal(a, tc.frames_ms([1e5] * 50, [1.0] * 50, np.arange(50), 3))
+    assert not np.allclose(a, tc.frames_ms([1e5] * 50, [1.0] * 50, np.arange(50), 4))
+    assert tc.clock_ms(1e5, 1e5, 7, 3) == pytest.approx(a[7])
+    quiet = TemporalConfig(clock_noise_sd0=0.0, clock_noise_sd_per_ms=0.0)
+    assert np.array_equal(quiet.frames_ms([1e5] * 5, [1.0] * 5, np.arange(5), 3), quiet.frames_ms([1e5] * 5, [1.0] * 5))
+    assert quiet.clock_ms(1e5, 1e5, 7, 3) == tc.clock_ms(1e5, 1e5)
 
 
 def test_config_errors_are_one_line():

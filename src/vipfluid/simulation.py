@@ -108,7 +108,7 @@ class Simulation:
         from .temporal import TemporalConfig
         from .temporal.controller import FrameClock
         self.temporal_cfg = TemporalConfig.from_dict({**self.scene.temporal, **(temporal or {})})
-        self.clock = FrameClock(self.temporal_cfg)
+        self.clock = FrameClock(self.temporal_cfg, seed)
         self.arch = backend.init(arch)
 
         from .solver.boundary import Boundary
@@ -368,7 +368,7 @@ class Simulation:
         self.removed_total += removed
         wall = (time.perf_counter() - t0) * 1e3
         n = self.particles.n
-        clock_ms = self.clock.frame_ms(wall, solved, n)
+        clock_ms = self.clock.frame_ms(wall, solved, n, self.frame)
         self.clock.push(clock_ms)
         vmax = self._max_speed()
         if not math.isfinite(vmax):

@@ -18,15 +18,29 @@ def _rate(ms, a: float, b: float) -> dict:
     return frame_rate_stats(ms, a, b)
 
 
+def run_temporal(res: dict):
+    """The TemporalConfig a run ran with; a run recorded before the model clock had timing noise
+    (no ``clock_noise_*`` in its settings) gets none."""
+    from ..temporal import TemporalConfig
+    return TemporalConfig.model_validate({"clock_noise_sd0": 0.0, "clock_noise_sd_per_ms": 0.0, **res["temporal"]})
+
+
+def model_ms(res: dict, rows) -> np.ndarray:
+    """The model clock's time of recorded frames of a run, its timing noise from the run's seed and
+    the frames' numbers, as the run's own clock drew it."""
+    tc = run_temporal(res)
+    return tc.frames_ms([r["particles"] for r in rows], [r["active_fraction"] for r in rows],
+                        [int(r["frame"]) for r in rows], int(res.get("seed", 0)))
+
+
 def perf_row(res: dict) -> dict:
     """Table 2 quantities of one run: frame 1 (JIT compilation) is left out of every timing; the
     wall time is the median (robust to a shared machine's stalls), the model time the mean."""
-    from ..temporal import TemporalConfig
-    tc = TemporalConfig.model_validate(res["temporal"])
+    tc = run_temporal(res)
     rows = res["rows"][1:] or res["rows"]
     n = np.array([r["particles"] for r in rows], float)
     wall = np.array([r["wall_ms"] for r in rows], float)
-    model = tc.frames_ms([r["particles"] for r in rows], [r["active_fraction"] for r in rows])
+    model = model_ms(res, rows)
     w, m = _rate(wall, tc.ptpe_a, tc.ptpe_b), _rate(model, tc.ptpe_a, tc.ptpe_b)
     tau = np.array([r["tau"] if r.get("tau") is not None else np.nan for r in rows], float)
     tau = tau[np.isfinite(tau)]                     # the first window's frames have no τ yet
@@ -98,18 +112,16 @@ def over_seeds(per_seed: dict[int, dict], metrics) -> dict:
 
 def _figures(cfg: EvalConfig, out: Path, scene: str, n: int, seed: int, res: dict, rows: dict, figs: Path) -> list:
     """The series plot and the Figure 6/7/8-like images of one (scene, n*) from one seed's runs."""
-    from ..temporal import TemporalConfig
     from .layout import compare_dir, job_dir
     tag = f"{scene}@{n}"
     cdir = compare_dir(out, scene, n, seed)
     of_seed = f" (seed {seed})" if len(cfg.seeds_for(n)) > 1 else ""
     series = {}
     for m, r in res.items():
-        tc = TemporalConfig.model_validate(r["temporal"])
         rr = r["rows"]
         series[m] = {"particles": np.array([x["particles"] for x in rr], float),
                      "ms_wall": np.array([x["wall_ms"] for x in rr], float),
-                     "ms_model": tc.frames_ms([x["particles"] for x in rr], [x["active_fraction"] for x in rr]),
+                     "ms_model": model_ms(r, rr),
                      "tau": np.array([x["tau"] if x["tau"] is not None and math.isfinite(x["tau"]) else np.nan
                                       for x in rr], float)}
         series[m]["ms_wall"][0] = np.nan      # JIT compilation

@@ -17,6 +17,12 @@ from .ptpe import DEFAULT_WINDOW, PAPER_A, PAPER_B
 # solved particles and all particles (our CPU profile: the solver is ~2/3 of a vip frame and
 # the rest, G-buffer, saliency, split/merge, sort, is paid for every particle).
 PAPER_GPU_CLOCK = {"clock_c0_ms": 15.46, "clock_c1_us": 0.1005, "clock_c2_us": 0.0503}
+# The model clock's timing noise: a frame's time is the line above times a seeded, mean-preserving
+# log-normal factor whose log-sd grows with the frame time, sd = s0 + s1 * ms, fitted to the fps
+# standard deviations delta of the paper's LoRes and HiRes runs (Table 2: constant particle counts,
+# so their delta is the machine's timing noise alone; 12 points, residual 0.039 in the log-sd, about
+# 1.4 fps in delta). docs/decisions/temporal-clock-noise.md
+PAPER_GPU_NOISE = {"clock_noise_sd0": 0.0915, "clock_noise_sd_per_ms": 0.00329}
 
 
 class TemporalConfig(StrictModel):
@@ -58,6 +64,11 @@ class TemporalConfig(StrictModel):
     """Model clock: cost per solved (active) particle (us)."""
     clock_c2_us: Annotated[float, Field(ge=0.0, le=1.0e6)] = PAPER_GPU_CLOCK["clock_c2_us"]
     """Model clock: cost per live particle, solved or not (us)."""
+    clock_noise_sd0: Annotated[float, Field(ge=0.0, le=2.0)] = PAPER_GPU_NOISE["clock_noise_sd0"]
+    """Model clock's timing noise: the log-sd of a frame's time at 0 ms (0 and ``clock_noise_sd_per_ms``
+    0: the deterministic clock of before 2026-12-24)."""
+    clock_noise_sd_per_ms: Annotated[float, Field(ge=0.0, le=0.1)] = PAPER_GPU_NOISE["clock_noise_sd_per_ms"]
+    """Model clock's timing noise: the growth of that log-sd per ms of the frame's modelled time."""
     importance_percentile: Annotated[float, Field(gt=0.5, le=1.0)] = 0.95
     """normalize(F_pim) of Alg. 3 l. 8: F_pim over this quantile of the live particles, clamped to 1."""
     eps_v: Annotated[float, Field(gt=0.0, le=100.0)] = 0.1
@@ -69,15 +80,34 @@ class TemporalConfig(StrictModel):
     def from_dict(cls, data: dict | None, source: str = "temporal") -> TemporalConfig:
         return validate(cls, dict(data or {}), source)
 
-    def clock_ms(self, solved: int, total: int) -> float:
-        """The model clock's frame time (ms)."""
-        return self.clock_c0_ms + 1e-3 * (self.clock_c1_us * solved + self.clock_c2_us * total)
+    def clock_ms(self, solved, total, frame=None, seed: int | None = None):
+        """The model clock's frame time (ms): the cost line, times the timing noise of
+        :meth:`clock_noise` where ``frame`` and ``seed`` are given (scalars or arrays)."""
+        ms = self.clock_c0_ms + 1e-3 * (self.clock_c1_us * np.asarray(solved, float) + self.clock_c2_us * np.asarray(total, float))
+        if frame is not None and seed is not None:
+            ms = ms * self.clock_noise(ms, frame, seed)
+        return float(ms) if np.ndim(ms) == 0 else ms
 
-    def frames_ms(self, particles, active_fraction) -> np.ndarray:
+    def clock_noise(self, ms, frame, seed: int):
+        """The timing noise's factor on a frame of modelled time ``ms``: exp(sd z - sd^2 / 2), mean 1,
+        sd = clock_noise_sd0 + clock_noise_sd_per_ms * ms, z a standard normal drawn from (seed,
+        frame) alone, so every method of one seed sees the same noise frame by frame and a frame's
+        time can be recomputed from its record."""
+        ms = np.asarray(ms, float)
+        sd = self.clock_noise_sd0 + self.clock_noise_sd_per_ms * ms
+        frames = np.atleast_1d(np.asarray(frame, dtype=np.int64))
+        z = np.array([np.random.default_rng([int(seed) & 0xFFFFFFFF, int(f), 0x7C10C]).standard_normal()
+                      for f in frames.ravel()]).reshape(frames.shape)
+        if np.ndim(frame) == 0:
+            z = z[0]
+        return np.exp(sd * z - 0.5 * sd * sd)
+
+    def frames_ms(self, particles, active_fraction, frames=None, seed: int | None = None) -> np.ndarray:
         """:meth:`clock_ms` of recorded frames, from their live counts and active fractions
-        (solved = the rounded product, as the frame counted it)."""
+        (solved = the rounded product, as the frame counted it), with the timing noise of their
+        frame numbers where ``frames`` and ``seed`` are given."""
         n = np.asarray(particles, dtype=float)
-        return self.clock_ms(np.round(n * np.asarray(active_fraction, dtype=float)), n)
+        return np.asarray(self.clock_ms(np.round(n * np.asarray(active_fraction, dtype=float)), n, frames, seed), float)
 
 
 def load_temporal(path) -> dict:

@@ -42,14 +42,18 @@ def _k_mark_unsolved(n: ti.i32, active: ti.template(), paused: ti.template()):
 
 class FrameClock:
     """The time of one frame as the controller sees it: ``wall`` (measured) or ``model``
-    (``TemporalConfig.clock_ms``, deterministic); with the window of Eq. 11 over it."""
+    (``TemporalConfig.clock_ms``, its timing noise seeded by the run's seed and the frame number);
+    with the window of Eq. 11 over it."""
 
-    def __init__(self, cfg: TemporalConfig):
-        self.cfg = cfg
+    def __init__(self, cfg: TemporalConfig, seed: int = 0):
+        self.cfg, self.seed = cfg, int(seed)
         self.window = FrameRateWindow(cfg.window, cfg.ptpe_a, cfg.ptpe_b)
 
-    def frame_ms(self, wall_ms: float, solved: int, total: int) -> float:
-        return float(wall_ms) if self.cfg.clock == "wall" else self.cfg.clock_ms(solved, total)
+    def frame_ms(self, wall_ms: float, solved: int, total: int, frame: int = 0) -> float:
+        """This frame's time: the wall time, or the model clock's for frame number ``frame``."""
+        if self.cfg.clock == "wall":
+            return float(wall_ms)
+        return self.cfg.clock_ms(solved, total, frame, self.seed)
 
     def push(self, ms: float) -> None:
         self.window.push(max(ms, 1e-6))

@@ -73,18 +73,27 @@ class FrameRateWindow:
         if k < self.min_frames:
             return PTPEState(float("nan") if k == 0 else self._fps[0], 0.0, math.inf, 1.0, k)
         f = np.fromiter(self._fps, float, k)
-        mu, delta = float(f.mean()), float(f.std())
+        mu, delta = frames_per_second(f), float(f.std())
         t = tau(mu, delta, self.a, self.b)
         return PTPEState(mu, delta, t, beta(t, self.b), k)
 
 
+def frames_per_second(fps) -> float:
+    """Eq. 11's mean frame rate mu of frames with rates ``fps``: frames over their total time,
+    1000 / (mean frame ms), the harmonic mean of the rates, as the paper's Table 2 has it (its tau
+    from its mean ms and delta: HiRes SingleDam 16k, 36.6 ms and 7.2 fps, tau = -0.03).
+    docs/decisions/temporal-clock-noise.md"""
+    f = np.asarray(fps, float)
+    return float(len(f) / np.sum(1.0 / f))
+
+
 def frame_rate_stats(ms, a: float, b: float) -> dict:
-    """fps mean and standard deviation of per-frame times (ms) and Eq. 11's tau over the run
+    """fps mean (:func:`frames_per_second`) and standard deviation of per-frame times (ms) and Eq. 11's tau over the run
     (non-finite and non-positive times are left out); all None when no time is left."""
     ms = np.asarray(ms, float)
     ms = ms[np.isfinite(ms) & (ms > 0)]
     if len(ms) == 0:
         return {"fps_mean": None, "fps_std": None, "tau": None}
     fps = 1000.0 / ms
-    mu, delta = float(fps.mean()), float(fps.std())
+    mu, delta = frames_per_second(fps), float(fps.std())
     return {"fps_mean": mu, "fps_std": delta, "tau": tau(mu, delta, a, b)}
