@@ -154,7 +154,13 @@ def calibrate(rows: list[dict]) -> dict:
     c, *_ = np.linalg.lstsq(A, s[:, 0], rcond=None)
     c = np.maximum(c, 0.0)
     resid = s[:, 0] - A @ c
+    # the timing noise: the sd of log(wall / line) about each run's own mean (a run's offset from the
+    # line is the line's misfit, not noise), as a constant log-sd (docs/decisions/temporal-clock-noise.md)
+    logr = [np.log(np.maximum(np.asarray(r["samples"], float)[:, 0], 1e-6)
+                   / np.maximum(np.asarray(r["samples"], float)[:, 1:] @ c[1:] + c[0], 1e-6)) for r in rows if r["samples"]]
+    sd = float(np.sqrt(np.mean(np.concatenate([x - x.mean() for x in logr]) ** 2))) if logr else 0.0
     return {"clock_c0_ms": float(c[0]), "clock_c1_us": float(c[1] * 1e3), "clock_c2_us": float(c[2] * 1e3),
+            "clock_noise_sd0": sd, "clock_noise_sd_per_ms": 0.0,
             "rms_ms": float(np.sqrt(np.mean(resid ** 2))), "frames": len(s)}
 
 
@@ -215,7 +221,8 @@ def main(argv=None) -> int:
         Path(a.calibrate).write_text(
             f"# model clock fitted by benchmarks/methods.py on {info.get('cpu_model', '?')} ({a.arch}), "
             f"{c['frames']} frames, rms {c['rms_ms']:.1f} ms\n[temporal]\nclock = \"model\"\n"
-            f"clock_c0_ms = {c['clock_c0_ms']:.4f}\nclock_c1_us = {c['clock_c1_us']:.5f}\nclock_c2_us = {c['clock_c2_us']:.5f}\n")
+            f"clock_c0_ms = {c['clock_c0_ms']:.4f}\nclock_c1_us = {c['clock_c1_us']:.5f}\nclock_c2_us = {c['clock_c2_us']:.5f}\n"
+            f"clock_noise_sd0 = {c['clock_noise_sd0']:.4f}\nclock_noise_sd_per_ms = 0.0\n")
         out["calibration"] = c
         print(f"\nmodel clock: {c['clock_c0_ms']:.2f} ms + {c['clock_c1_us']:.4f} us/solved + {c['clock_c2_us']:.4f} us/particle"
               f" (rms {c['rms_ms']:.1f} ms over {c['frames']} frames); wrote {a.calibrate}")

@@ -85,6 +85,11 @@ def test_the_model_clock_s_noise_reproduces_the_papers_constant_count_runs():
     quiet = TemporalConfig(clock_noise_sd0=0.0, clock_noise_sd_per_ms=0.0)
     assert np.array_equal(quiet.frames_ms([1e5] * 5, [1.0] * 5, np.arange(5), 3), quiet.frames_ms([1e5] * 5, [1.0] * 5))
     assert quiet.clock_ms(1e5, 1e5, 7, 3) == tc.clock_ms(1e5, 1e5)
+    # the fitted noise is the paper's machine's: another cost line has none unless it says so
+    cpu = TemporalConfig(clock_c0_ms=0.0, clock_c1_us=10.4, clock_c2_us=5.2)
+    assert cpu.noise_sd() == (0.0, 0.0) and cpu.clock_ms(1e5, 1e5, 7, 3) == cpu.clock_ms(1e5, 1e5)
+    assert TemporalConfig(clock_c0_ms=0.0, clock_noise_sd0=0.1).noise_sd() == (0.1, 0.0)
+    assert tc.noise_sd() == (0.0915, 0.00329)
 
 
 def test_config_errors_are_one_line():

@@ -64,11 +64,15 @@ class TemporalConfig(StrictModel):
     """Model clock: cost per solved (active) particle (us)."""
     clock_c2_us: Annotated[float, Field(ge=0.0, le=1.0e6)] = PAPER_GPU_CLOCK["clock_c2_us"]
     """Model clock: cost per live particle, solved or not (us)."""
-    clock_noise_sd0: Annotated[float, Field(ge=0.0, le=2.0)] = PAPER_GPU_NOISE["clock_noise_sd0"]
-    """Model clock's timing noise: the log-sd of a frame's time at 0 ms (0 and ``clock_noise_sd_per_ms``
-    0: the deterministic clock of before 2026-12-24)."""
-    clock_noise_sd_per_ms: Annotated[float, Field(ge=0.0, le=0.1)] = PAPER_GPU_NOISE["clock_noise_sd_per_ms"]
-    """Model clock's timing noise: the growth of that log-sd per ms of the frame's modelled time."""
+    clock_noise_sd0: Annotated[float, Field(ge=0.0, le=2.0)] | None = None
+    """Model clock's timing noise: the log-sd of a frame's time at 0 ms. None (default): the fit to
+    the paper's Table 2 (0.0915) where the cost line is the paper's GPU (``PAPER_GPU_CLOCK``), else 0,
+    since that noise is the paper's machine's (a line of another machine brings its own, e.g.
+    ``benchmarks/methods.py --calibrate``). 0 with ``clock_noise_sd_per_ms`` 0: the deterministic
+    clock of before 2026-12-24."""
+    clock_noise_sd_per_ms: Annotated[float, Field(ge=0.0, le=0.1)] | None = None
+    """Model clock's timing noise: the growth of that log-sd per ms of the frame's modelled time;
+    None: as ``clock_noise_sd0`` (the paper's fit 0.00329 / ms on the paper's line, else 0)."""
     importance_percentile: Annotated[float, Field(gt=0.5, le=1.0)] = 0.95
     """normalize(F_pim) of Alg. 3 l. 8: F_pim over this quantile of the live particles, clamped to 1."""
     eps_v: Annotated[float, Field(gt=0.0, le=100.0)] = 0.1
@@ -84,9 +88,16 @@ class TemporalConfig(StrictModel):
         """The model clock's frame time (ms): the cost line, times the timing noise of
         :meth:`clock_noise` where ``frame`` and ``seed`` are given (scalars or arrays)."""
         ms = self.clock_c0_ms + 1e-3 * (self.clock_c1_us * np.asarray(solved, float) + self.clock_c2_us * np.asarray(total, float))
-        if frame is not None and seed is not None:
+        if frame is not None and seed is not None and any(self.noise_sd()):
             ms = ms * self.clock_noise(ms, frame, seed)
         return float(ms) if np.ndim(ms) == 0 else ms
+
+    def noise_sd(self) -> tuple[float, float]:
+        """(sd0, sd_per_ms) of the timing noise in force, the defaults resolved (see the fields)."""
+        paper = all(getattr(self, k) == v for k, v in PAPER_GPU_CLOCK.items())
+        sd0, s1 = self.clock_noise_sd0, self.clock_noise_sd_per_ms
+        return (float(sd0 if sd0 is not None else PAPER_GPU_NOISE["clock_noise_sd0"] if paper else 0.0),
+                float(s1 if s1 is not None else PAPER_GPU_NOISE["clock_noise_sd_per_ms"] if paper else 0.0))
 
     def clock_noise(self, ms, frame, seed: int):
         """The timing noise's factor on a frame of modelled time ``ms``: exp(sd z - sd^2 / 2), mean 1,
@@ -94,7 +105,8 @@ class TemporalConfig(StrictModel):
         frame) alone, so every method of one seed sees the same noise frame by frame and a frame's
         time can be recomputed from its record."""
         ms = np.asarray(ms, float)
-        sd = self.clock_noise_sd0 + self.clock_noise_sd_per_ms * ms
+        sd0, s1 = self.noise_sd()
+        sd = sd0 + s1 * ms
         frames = np.atleast_1d(np.asarray(frame, dtype=np.int64))
         z = np.array([np.random.default_rng([int(seed) & 0xFFFFFFFF, int(f), 0x7C10C]).standard_normal()
                       for f in frames.ravel()]).reshape(frames.shape)
