@@ -287,11 +287,15 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
           f"{seeds_text} Machine: {machine}.")
     executed = f" Jobs run by: {executor}." if executor else ""
     on_hosts = f" Runs on {len(hosts)} hosts ({', '.join(sorted(hosts))}): wall columns mix machines." if len(hosts) > 1 else ""
+    sd0, s1 = run_temporal({"temporal": clock}).noise_sd()
+    noise = (f", times a seeded timing noise of log-sd {sd0:.4f} + {s1:.5f} per ms, common to the methods of a seed "
+             f"(docs/decisions/temporal-clock-noise.md); μ = frames over their time" if sd0 or s1 else
+             " (deterministic: no timing noise)")
     h2 = (f"Performance (§5.2.2) over {cfg.frames} frames (frame 1, JIT compilation, excluded), view "
           f"{cfg.width}x{cfg.height} px. Wall: median time "
-          f"per frame measured on {machine} (fps δ and τ from every frame).{executed}{on_hosts} Model: the deterministic model "
+          f"per frame measured on {machine} (fps δ and τ from every frame).{executed}{on_hosts} Model: the model "
           f"clock, {clock['clock_c0_ms']:.2f} ms + {clock['clock_c1_us']:.4f} us "
-          f"per solved particle + {clock['clock_c2_us']:.4f} us per particle (docs/decisions/temporal-clock.md). "
+          f"per solved particle + {clock['clock_c2_us']:.4f} us per particle (docs/decisions/temporal-clock.md){noise}. "
           f"tau: Eq. 11 with a = {clock['ptpe_a']}, b = {clock['ptpe_b']} on the run's fps mean and std. {seeds_text}")
     p1 = write_table1(t1, out, h1)
     p2 = write_table2(t2, out, h2)
