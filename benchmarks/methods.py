@@ -156,9 +156,13 @@ def calibrate(rows: list[dict]) -> dict:
     resid = s[:, 0] - A @ c
     # the timing noise: the sd of log(wall / line) about each run's own mean (a run's offset from the
     # line is the line's misfit, not noise), as a constant log-sd (docs/decisions/temporal-clock-noise.md)
-    logr = [np.log(np.maximum(np.asarray(r["samples"], float)[:, 0], 1e-6)
-                   / np.maximum(np.asarray(r["samples"], float)[:, 1:] @ c[1:] + c[0], 1e-6)) for r in rows if r["samples"]]
-    sd = float(np.sqrt(np.mean(np.concatenate([x - x.mean() for x in logr]) ** 2))) if logr else 0.0
+    logr = []
+    for r in rows:
+        if r["samples"]:
+            x = np.asarray(r["samples"], float)
+            lr = np.log(np.maximum(x[:, 0], 1e-6) / np.maximum(c[0] + x[:, 1:] @ c[1:], 1e-6))
+            logr.append(lr - lr.mean())
+    sd = float(np.sqrt(np.mean(np.concatenate(logr) ** 2))) if logr else 0.0
     return {"clock_c0_ms": float(c[0]), "clock_c1_us": float(c[1] * 1e3), "clock_c2_us": float(c[2] * 1e3),
             "clock_noise_sd0": sd, "clock_noise_sd_per_ms": 0.0,
             "rms_ms": float(np.sqrt(np.mean(resid ** 2))), "frames": len(s)}

@@ -25,10 +25,10 @@ def run_temporal(res: dict):
     return TemporalConfig.model_validate({"clock_noise_sd0": 0.0, "clock_noise_sd_per_ms": 0.0, **res["temporal"]})
 
 
-def model_ms(res: dict, rows) -> np.ndarray:
+def model_ms(res: dict, rows, tc=None) -> np.ndarray:
     """The model clock's time of recorded frames of a run, its timing noise from the run's seed and
-    the frames' numbers, as the run's own clock drew it."""
-    tc = run_temporal(res)
+    the frames' numbers, as the run's own clock drew it (``tc``: its :func:`run_temporal`, if at hand)."""
+    tc = tc or run_temporal(res)
     return tc.frames_ms([r["particles"] for r in rows], [r["active_fraction"] for r in rows],
                         [int(r["frame"]) for r in rows], int(res.get("seed", 0)))
 
@@ -40,7 +40,7 @@ def perf_row(res: dict) -> dict:
     rows = res["rows"][1:] or res["rows"]
     n = np.array([r["particles"] for r in rows], float)
     wall = np.array([r["wall_ms"] for r in rows], float)
-    model = model_ms(res, rows)
+    model = model_ms(res, rows, tc)
     w, m = _rate(wall, tc.ptpe_a, tc.ptpe_b), _rate(model, tc.ptpe_a, tc.ptpe_b)
     tau = np.array([r["tau"] if r.get("tau") is not None else np.nan for r in rows], float)
     tau = tau[np.isfinite(tau)]                     # the first window's frames have no τ yet
