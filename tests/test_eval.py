@@ -133,6 +133,23 @@ def test_mean_over_seeds_and_its_interval():
     assert r["psnr_overall_ci_low"] < 30.0 and r["psnr_overall_ci_high"] > 32.0
 
 
+def test_table2s_energy_is_the_last_quarters_mean_over_hiress_and_absent_where_not_recorded():
+    from vipfluid.eval.report import energy_ratio, perf_row
+    tc = {"clock": "model", "clock_c0_ms": 5.0, "clock_c1_us": 0.2, "clock_c2_us": 0.02, "ptpe_a": 4.0, "ptpe_b": 0.5}
+
+    def run(ke):                 # 8 frames: the last quarter is frames 7 and 8
+        rows = [{"frame": f, "particles": 1000, "wall_ms": 10.0, "tau": None, "active_fraction": 1.0,
+                 **({} if ke is None else {"kinetic_energy": ke(f)})} for f in range(1, 9)]
+        return {"scene": "single-dam", "n_star": 500, "method": "vip", "seed": 0, "temporal": tc, "rows": rows}
+    ref, hot = perf_row(run(lambda f: 2.0)), perf_row(run(lambda f: float(f)))
+    assert ref["_ke_mean"] == 2.0 and hot["_ke_mean"] == 7.5 and energy_ratio(hot, ref) == 3.75
+    old = perf_row(run(None))                  # a run recorded before the eval kept the energy
+    assert old["_ke_mean"] is None and energy_ratio(old, ref) is None and energy_ratio(ref, old) is None
+    partial = run(lambda f: 2.0)
+    del partial["rows"][-1]["kinetic_energy"]
+    assert perf_row(partial)["_ke_mean"] is None
+
+
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
     out = tmp_path_factory.mktemp("eval")
@@ -173,6 +190,14 @@ def test_quick_preset_tables_are_complete_and_sane(quick):
     for m, r in t2.items():
         assert r["ms_wall"] > 0 and r["ms_model"] > 0 and r["tau_model"] is not None
         assert (r["speedup_wall"] is None) == (m == "hires")
+    # kinetic energy over the last quarter of the frames against HiRes's, from every frame's record
+    res = {m: json.loads((job_dir(out, "single-dam", cfg.n_stars[0], 0, m) / "result.json").read_text())
+           for m in cfg.methods}
+    ke = {m: np.mean([x["kinetic_energy"] for x in r["rows"][len(r["rows"]) * 3 // 4:]]) for m, r in res.items()}
+    assert ke["hires"] > 0 and all(math.isfinite(x["kinetic_energy"]) for r in res.values() for x in r["rows"])
+    for m, r in t2.items():
+        assert r["ke_ratio"] == pytest.approx(ke[m] / ke["hires"]) and 0.2 < r["ke_ratio"] < 5, m
+    assert "kinetic energy / HiRes's" in (out / "table2.md").read_text()
     tag = f"single-dam@{cfg.n_stars[0]}"
     names = {p.name for p in (out / "compare" / tag / "seed0").iterdir()}
     assert {"reference.png", *(f"{m}.png" for m in cfg.methods)} <= names

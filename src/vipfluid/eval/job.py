@@ -127,8 +127,9 @@ def run(spec: dict) -> dict:
     t0 = time.perf_counter()
     for k in range(1, cfg.frames + 1):
         st = sim.step()
-        rows.append(st.row())
         state = sim.state()
+        # the whole liquid's kinetic energy (J): Table 2's energy against HiRes (report.perf_row)
+        rows.append({**st.row(), "kinetic_energy": 0.5 * float((state["m"] * (state["v"] ** 2).sum(axis=1)).sum())})
         img = _render(shaded, state)
         if is_ref:
             ref_frames[k - 1] = img

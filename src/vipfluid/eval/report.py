@@ -44,12 +44,23 @@ def perf_row(res: dict) -> dict:
     w, m = _rate(wall, tc.ptpe_a, tc.ptpe_b), _rate(model, tc.ptpe_a, tc.ptpe_b)
     tau = np.array([r["tau"] if r.get("tau") is not None else np.nan for r in rows], float)
     tau = tau[np.isfinite(tau)]                     # the first window's frames have no τ yet
+    # kinetic energy over the last quarter of the frames (151-200 of 200), where the runs recorded it
+    last = res["rows"][len(res["rows"]) * 3 // 4:]
+    ke = [r["kinetic_energy"] for r in last if r.get("kinetic_energy") is not None]
     return {"scene": res["scene"], "n_star": res["n_star"], "method": res["method"],
             "particles_mean": float(n.mean()), "particles_std": float(n.std()),
             "ms_wall": float(np.median(wall)), "ms_model": float(model.mean()),
             "fps_std_wall": w["fps_std"], "fps_std_model": m["fps_std"], "tau_wall": w["tau"], "tau_model": m["tau"],
             "tau_neg_share": float((tau < 0).mean()) if len(tau) else None,
-            "active_mean": float(np.mean([r["active_fraction"] for r in rows])), "_fps_model": m["fps_mean"]}
+            "active_mean": float(np.mean([r["active_fraction"] for r in rows])), "_fps_model": m["fps_mean"],
+            "_ke_mean": float(np.mean(ke)) if ke and len(ke) == len(last) else None}
+
+
+def energy_ratio(row: dict, ref: dict) -> float | None:
+    """A run's mean kinetic energy over the last quarter of the frames over HiRes's (same scene, n*,
+    seed): neither heated (> 1) nor damped (< 1); None where either run recorded none."""
+    a, b = row.get("_ke_mean"), ref.get("_ke_mean")
+    return a / b if a is not None and b else None
 
 
 def table1_quality(cfg: EvalConfig, out: Path, scene: str, n: int, seed: int, res: dict) -> dict:
@@ -92,7 +103,7 @@ def table1_quality(cfg: EvalConfig, out: Path, scene: str, n: int, seed: int, re
 T1_METRICS = ("psnr_fovea", "psnr_salient", "psnr_overall", "flip_fovea", "flip_salient", "flip_overall",
               "ssim_static", "ssim_cumul")
 T2_METRICS = ("particles_mean", "particles_std", "ms_wall", "ms_model", "fps_std_wall", "fps_std_model",
-              "tau_wall", "tau_model", "speedup_wall", "speedup_model", "tau_neg_share", "active_mean")
+              "tau_wall", "tau_model", "speedup_wall", "speedup_model", "tau_neg_share", "active_mean", "ke_ratio")
 
 
 def over_seeds(per_seed: dict[int, dict], metrics) -> dict:
@@ -247,6 +258,7 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
                 for m, row in rows.items():
                     row["speedup_wall"] = ref["ms_wall"] / row["ms_wall"] if m != "hires" else None
                     row["speedup_model"] = ref["ms_model"] / row["ms_model"] if m != "hires" else None
+                    row["ke_ratio"] = energy_ratio(row, ref)
                     s2[m][seed] = {k: v for k, v in row.items() if not k.startswith("_")}
                 # ---- compared frames, beside the tables
                 cdir = compare_dir(out, scene, n, seed)

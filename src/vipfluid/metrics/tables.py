@@ -47,7 +47,7 @@ SEED_FIELDS = ("n_seeds", "seeds")
 TABLE1_METRIC_FIELDS = ("psnr_fovea", "psnr_salient", "psnr_overall", "flip_fovea", "flip_salient", "flip_overall",
                         "ssim_static", "ssim_cumul")
 TABLE2_METRIC_FIELDS = ("particles_mean", "particles_std", "ms_wall", "ms_model", "fps_std_wall", "fps_std_model",
-                        "tau_wall", "tau_model", "speedup_wall", "speedup_model", "tau_neg_share", "active_mean")
+                        "tau_wall", "tau_model", "speedup_wall", "speedup_model", "tau_neg_share", "active_mean", "ke_ratio")
 
 
 def _with_ci(metrics) -> tuple[str, ...]:
@@ -90,7 +90,8 @@ TABLE2_METRICS = (("particles_mean", "runtime num. ↓", _count, _count_bound),
                   ("speedup_wall", "speed-up (wall) ↑", _speedup, ".2f"),
                   ("speedup_model", "speed-up (model) ↑", _speedup, ".2f"),
                   ("tau_neg_share", "frames with τ < 0 (Alg. 3's clock)", _num(".2f"), ".2f"),
-                  ("active_mean", "solved share (Alg. 3)", _num(".3f"), ".3f"))
+                  ("active_mean", "solved share (Alg. 3)", _num(".3f"), ".3f"),
+                  ("ke_ratio", "kinetic energy / HiRes's (last quarter of the frames)", _num(".2f"), ".2f"))
 NO_CI = "n/a"
 
 
@@ -260,6 +261,8 @@ def write_table2(rows, out_dir, header: str) -> dict[str, Path]:
     their paths. ``header`` should name the machine and backend the timings come from. Markdown:
     one block per scene, columns = methods for each n* side by side as in the paper."""
     notes = ["wall: measured wall-clock time; model: the model clock. τ: Eq. 11 (PTPE@4.0) from the fps mean μ "
-             "and standard deviation δ; speed-up: HiRes time per frame / the method's."]
+             "and standard deviation δ; speed-up: HiRes time per frame / the method's. Kinetic energy: the liquid's "
+             "½ Σ m |v|² averaged over the last quarter of the frames, over HiRes's of the same seed (neither heated "
+             "nor damped: 1; – where a run recorded none)."]
     return _write(rows, out_dir, "table2", TABLE2_FIELDS, TABLE2_METRICS,
                   "Table 2: Performance comparison", header, notes)
