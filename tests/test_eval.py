@@ -339,4 +339,13 @@ def test_claims_are_checked_with_their_intervals():
     assert _tsp_verdict(0.0, 1.0) == "same as Ours: τ never < 0" and "did not act" in _tsp_verdict(0.1, 1.0)
     text = "\n".join(claims_markdown(t1, t2))
     assert "FLIP@salient: Ours ≤ FovFluid | fails (0.2500 vs 0.2000)" in text
-    assert "8 claims hold, 2 fail, 1 tie" in text
+    assert "8 claims hold, 2 fail, 1 tie" in text and "At n* = 16k: 8 claims hold, 2 fail, 1 tie." in text
+    # beside an earlier rerun: its counts on the scenes run here, and on all it ran, per n*
+    from vipfluid.eval.paper import previous_markdown
+    flipped = [{**r, "psnr_salient": 42.0 - r["psnr_salient"]} for r in t1]     # Ours < FovFluid < LoRes now
+    other = [{**r, "scene": "single-dam"} for r in t1] + [{**r, "n_star": 32000} for r in t1]
+    text = "\n".join(previous_markdown(t1, t2, flipped + other, [], "docs/results/old"))
+    assert "## Beside the previous rerun (docs/results/old)" in text
+    assert "| 16k | Faucet | 8 / 2 / 1 | 3 / 3 / 1 | 8 / 4 / 2 |" in text     # old Table 2: no speed-up rows
+    assert "| 32k | none yet | – | – | 5 / 1 / 1 |" in text
+    assert previous_markdown([], [], t1, t2, "x") == []

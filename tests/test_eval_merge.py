@@ -64,6 +64,11 @@ def test_merged_groups_join_the_tables_and_are_not_run_again(tmp_path, capsys):
         publish(["--src", str(a), "--dst", str(pub)])
     assert e.value.code == 2 and "single-dam@200/seed1" in capsys.readouterr().err
     assert (pub / "runs.md").read_text() == before
+    # an earlier evaluation to count the claims beside that has no tables: refused before writing
+    with pytest.raises(SystemExit) as e:
+        publish(["--src", str(c), "--dst", str(pub), "--previous", str(tmp_path / "none")])
+    assert e.value.code == 2 and "--previous:" in capsys.readouterr().err
+    assert (pub / "runs.md").read_text() == before
 
 
 def test_merge_refuses_another_configuration_and_broken_files(tmp_path):

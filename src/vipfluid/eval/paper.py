@@ -230,10 +230,45 @@ def claims_markdown(t1: list[dict], t2: list[dict]) -> list[str]:
             rows.setdefault(label, {})[c["scene"]] = cell
         for label, cells in rows.items():
             lines.append(f"| {label} | " + " | ".join(cells.get(s, "–") for s in scenes) + " |")
-        lines.append("")
-    counts = {v: sum(c["verdict"] == v for c in cs if c["metric"] != "tsp") for v in ("holds", "fails", "tie")}
+        k = _count(cs, n)
+        lines += ["", f"At n* = {_nstar(n)}: {k['holds']} claims hold, {k['fails']} fail, {k['tie']} tie.", ""]
+    counts = _count(cs)
     lines += [f"Over all scenes and n*: {counts['holds']} claims hold, {counts['fails']} fail, {counts['tie']} tie.", ""]
     return lines
+
+
+VERDICTS = ("holds", "fails", "tie")
+
+
+def _count(cs: list[dict], n_star: int | None = None, scenes=None) -> dict[str, int]:
+    """How many of the claims ``cs`` (Ours-TSp's τ row aside), at ``n_star`` and on ``scenes`` where
+    given, hold, fail and tie."""
+    keep = [c for c in cs if c["metric"] != "tsp" and (n_star is None or c["n_star"] == n_star)
+            and (scenes is None or c["scene"] in scenes)]
+    return {v: sum(c["verdict"] == v for c in keep) for v in VERDICTS}
+
+
+def previous_markdown(t1: list[dict], t2: list[dict], p1: list[dict], p2: list[dict], label: str) -> list[str]:
+    """paper.md's counts beside an earlier evaluation's (its Table 1 and 2 rows ``p1``, ``p2``): per
+    n*, the claims that hold / fail / tie here, there on the same scenes, and there on all its scenes."""
+    from ..metrics.tables import scene_name
+    now, before = claims(t1, t2), claims(p1, p2)
+    if not now:
+        return []
+
+    def cell(k: dict) -> str:
+        return f"{k['holds']} / {k['fails']} / {k['tie']}"
+    lines = [f"## Beside the previous rerun ({label})", "",
+             "Claims that hold / fail / tie at each n* (the table above), here and in the previous rerun: on the "
+             "scenes run here, and on every scene it ran.", "",
+             "| n* | scenes here | here | previous, same scenes | previous, all its scenes |", "|---|---|---|---|---|"]
+    for n in sorted({c["n_star"] for c in now} | {c["n_star"] for c in before}):
+        here = list(dict.fromkeys(c["scene"] for c in now if c["n_star"] == n))
+        names = ", ".join(scene_name(s) for s in here) or "none yet"
+        here_k, same = (_count(now, n), _count(before, n, here)) if here else (None, None)
+        lines.append(f"| {_nstar(n)} | {names} | {cell(here_k) if here else '–'} | {cell(same) if here else '–'} | "
+                     f"{cell(_count(before, n))} |")
+    return lines + [""]
 
 
 def _fmt(v, key: str) -> str:

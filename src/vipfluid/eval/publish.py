@@ -105,9 +105,12 @@ def main(argv=None) -> int:
     ap.add_argument("--src", required=True, type=Path, help="the evaluation directory (vipfluid eval --out)")
     ap.add_argument("--dst", required=True, type=Path, help="where in the repository")
     ap.add_argument("--jpeg-quality", type=int, default=72)
+    ap.add_argument("--previous", type=Path, help="an earlier published evaluation: paper.md counts the claims "
+                                                  "that hold, fail and tie beside its counts")
     a = ap.parse_args(argv)
     if not (a.src / "report.md").exists():
         ap.error(f"--src: {a.src} has no report.md (run vipfluid eval --report on it first)")
+    beside = _previous(ap, a.src, a.previous) if a.previous else []
     from ..config import ConfigError
     try:
         groups = _groups(a.src)
@@ -122,6 +125,9 @@ def main(argv=None) -> int:
     for name in TEXT:
         if (a.src / name).exists():
             shutil.copyfile(a.src / name, a.dst / name)
+    if beside:
+        paper = a.dst / "paper.md"
+        paper.write_text(paper.read_text().rstrip("\n") + "\n\n" + "\n".join(beside))
     for key, (p, g) in groups.items():
         q = a.dst / "groups" / f"{key}.json"
         q.parent.mkdir(parents=True, exist_ok=True)
@@ -143,6 +149,21 @@ def main(argv=None) -> int:
     size = sum(p.stat().st_size for p in a.dst.rglob("*") if p.is_file())
     print(f"wrote {a.dst}: {len(renamed)} figures, {size / 1e6:.2f} MB")
     return 0
+
+
+def _previous(ap, src: Path, prev: Path) -> list[str]:
+    """paper.md's section beside the earlier evaluation ``prev`` (its table1.json, table2.json)."""
+    from .paper import previous_markdown
+
+    def rows(d: Path, name: str) -> list[dict]:
+        try:
+            return json.loads((d / name).read_text())["rows"]
+        except (OSError, ValueError, KeyError, TypeError):
+            ap.error(f"--previous: {d} has no readable {name} (a directory vipfluid eval or this script wrote)")
+    if not (src / "paper.md").exists():
+        ap.error(f"--src: {src} has no paper.md (run vipfluid eval --report on it first)")
+    return previous_markdown(rows(src, "table1.json"), rows(src, "table2.json"),
+                             rows(prev, "table1.json"), rows(prev, "table2.json"), _rel(str(prev.resolve())))
 
 
 def _rel(path: str) -> str:
