@@ -198,6 +198,11 @@ def test_quick_preset_tables_are_complete_and_sane(quick):
     for m, r in t2.items():
         assert r["ke_ratio"] == pytest.approx(ke[m] / ke["hires"]) and 0.2 < r["ke_ratio"] < 5, m
     assert "kinetic energy / HiRes's" in (out / "table2.md").read_text()
+    # Figure 8's views of the compared frame: every method's levels, vip's saliency
+    for m in cfg.methods:
+        d = job_dir(out, "single-dam", cfg.n_stars[0], 0, m)
+        assert (d / "compare-level.png").exists() == (m != "hires"), m
+        assert (d / "compare-saliency.png").exists() == (m in ("vip", "vip-tsp")), m
     tag = f"single-dam@{cfg.n_stars[0]}"
     names = {p.name for p in (out / "compare" / tag / "seed0").iterdir()}
     assert {"reference.png", *(f"{m}.png" for m in cfg.methods)} <= names

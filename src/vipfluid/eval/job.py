@@ -205,10 +205,19 @@ def compare(spec: dict, cfg: EvalConfig, is_ref: bool) -> dict:
                          adaptivity=spec.get("adaptivity"), saliency=spec.get("saliency"))
         saliency_cfg = sim.saliency.cfg.model_dump(mode="json") if sim.method.policy == "vip" else None
         conversion = sim.load_state(ck)
+        sim.keep_saliency = sim.method.policy == "vip"
         for _ in range(cfg.compare_after):
             compare_rows.append(sim.step().row())     # the frames after the conversion, for diagnosis
-        shaded = renderer_for(sim.scene, "shaded", False, W, H, sim.cfg.n_levels)
-        img = _render(shaded, sim.state())
+        N = sim.cfg.n_levels
+        shaded = renderer_for(sim.scene, "shaded", False, W, H, N)
+        state = sim.state()
+        img = _render(shaded, state)
+        # the compared frame's levels and (vip) saliency: Figure 8's views of where the particles went
+        write_png(out / "compare-level.png", _render(renderer_for(sim.scene, "level", False, W, H, N), state))
+        if sim.last_saliency is not None:
+            s = sim.last_saliency
+            scalar_r = renderer_for(sim.scene, "scalar", False, W, H, N, scalar_range=(0.0, 1.0))
+            write_png(out / "compare-saliency.png", scalar_r.render(s["x"], s["r"], scalar=s["s"]))
     from ..scenes import load_scene
     fovea_px = fovea_radius_px(load_scene(scene).camera.fov_y_deg, H, cfg.fovea_deg)   # camera_for's field of view
     write_png(out / "compare.png", img)

@@ -166,9 +166,21 @@ def _figures(cfg: EvalConfig, out: Path, scene: str, n: int, seed: int, res: dic
         row_diff.append(np.clip(np.abs(img - refimg).mean(-1) / 64.0, 0, 1))
     cols = ["HiRes reference"] + [f"{display_name(m)} ({q['psnr_overall']:.1f} dB)" for m, q in
                                   ((m, res[m]["quality"]) for m in cfg.methods)]
-    p8 = image_grid([row_img, row_diff], figs / f"{tag}-figure8.png", row_labels=["frame", "|difference| x4"],
+    grid, row_labels = [row_img, row_diff], ["frame", "|difference| x4"]
+    for view, label in (("level", "levels"), ("saliency", "saliency s")):
+        # the compared frame's own views (runs before they were kept: none); HiRes's reference saliency
+        views = [iio.imread(cdir / "reference-saliency.png") if view == "saliency" and
+                 (cdir / "reference-saliency.png").exists() else None]
+        views += [iio.imread(p) if (p := job_dir(out, scene, n, seed, m) / f"compare-{view}.png").exists() else None
+                  for m in cfg.methods]
+        if any(v is not None for v in views[1:]):
+            grid.append(views)
+            row_labels.append(label)
+    p8 = image_grid(grid, figs / f"{tag}-figure8.png", row_labels=row_labels,
                     col_labels=cols, title=f"{scene}, n* = {n}{of_seed}: frame {cfg.compare_frame}, "
-                                           f"{cfg.compare_after} frames after the HiRes checkpoint")
+                                           f"{cfg.compare_after} frames after the HiRes checkpoint"
+                                           + ("; levels white (finest) to blue, saliency of HiRes: the reference's"
+                                              if len(grid) > 2 else ""))
     # ---- Figure 6: the model with the methods' (mu, delta) on the model clock
     pts = {display_name(m): (row["_fps_model"], row["fps_std_model"]) for m, row in rows.items()
            if row["_fps_model"] is not None}
