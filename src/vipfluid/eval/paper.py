@@ -265,9 +265,8 @@ def previous_markdown(t1: list[dict], t2: list[dict], p1: list[dict], p2: list[d
     for n in sorted({c["n_star"] for c in now} | {c["n_star"] for c in before}):
         here = list(dict.fromkeys(c["scene"] for c in now if c["n_star"] == n))
         names = ", ".join(scene_name(s) for s in here) or "none yet"
-        here_k, same = (_count(now, n), _count(before, n, here)) if here else (None, None)
-        lines.append(f"| {_nstar(n)} | {names} | {cell(here_k) if here else '–'} | {cell(same) if here else '–'} | "
-                     f"{cell(_count(before, n))} |")
+        here_cell, same_cell = (cell(_count(now, n)), cell(_count(before, n, here))) if here else ("–", "–")
+        lines.append(f"| {_nstar(n)} | {names} | {here_cell} | {same_cell} | {cell(_count(before, n))} |")
     return lines + [""]
 
 
