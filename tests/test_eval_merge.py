@@ -54,6 +54,16 @@ def test_merged_groups_join_the_tables_and_are_not_run_again(tmp_path, capsys):
     report = (c / "report.md").read_text()
     for name in ("series.png", "figure7.jpg", "figure8.jpg", "figure6.png"):
         assert f"figures/single-dam@200-{name}" in report and (c / "figures" / f"single-dam@200-{name}").exists()
+    # --report into a new directory with --merge: the merged groups' tables, nothing run, the
+    # configuration's other groups said to be unfinished (publishing part of an evaluation)
+    d = tmp_path / "d"
+    s = run_eval(eval_config("quick", seeds=[0, 1, 2], **KW), d, progress=False, report_only=True, merge=[pub])
+    assert sorted(s["merged"]) == ["single-dam@200 seed 0", "single-dam@200 seed 1"]
+    assert any("seed 2" in m for m in s["missing"]) and not list((d / "runs").glob("*/seed2/*/result.json"))
+    for table in ("table1", "table2"):
+        assert _rows(d, table) == _rows(b, table), table
+    with pytest.raises(ConfigError, match="holds no evaluation"):
+        run_eval(eval_config("quick", seeds=[0], **KW), tmp_path / "e", progress=False, report_only=True)
     # republishing what the destination holds already rewrites none of its group files or figures
     kept = {q: q.read_bytes() for d in ("groups", "figures") for q in (pub / d).rglob("*") if q.is_file()}
     assert publish(["--src", str(c), "--dst", str(pub)]) == 0

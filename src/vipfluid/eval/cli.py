@@ -82,7 +82,8 @@ def add_parser(sub) -> None:
     e.add_argument("--out", required=True)
     e.add_argument("--force", action="store_true", help="start again in a DIR that holds another evaluation")
     e.add_argument("--report", action="store_true",
-                   help="only (re)write the tables, figures and report from the runs finished so far")
+                   help="only (re)write the tables, figures and report from the runs finished so far; into a new "
+                        "--out with --merge: from the merged groups alone (publish part of an evaluation)")
     e.add_argument("--quiet", action="store_true")
 
 

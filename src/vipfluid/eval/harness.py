@@ -121,7 +121,10 @@ def run_eval(cfg: EvalConfig, out, force: bool = False, progress: bool = True, c
     if report_only:
         from .report import aggregate
         if not (out / "eval.json").exists():
-            raise ConfigError(f"--out: {out} holds no evaluation")
+            if not merge:
+                raise ConfigError(f"--out: {out} holds no evaluation (with --merge DIR, --report starts one "
+                                  "from DIR's finished groups)")
+            prepare(cfg, out, force)                # this command's configuration; nothing is run
         meta = json.loads((out / "eval.json").read_text())
         stored = EvalConfig.model_validate(meta["config"])
         if meta.get("layout") != LAYOUT:
