@@ -7,6 +7,7 @@ import pytest
 
 from vipfluid.config import ConfigError
 from vipfluid.eval import eval_config
+from vipfluid.eval.groups import merge as merge_groups
 from vipfluid.eval.harness import run_eval
 from vipfluid.eval.layout import job_dir
 from vipfluid.eval.publish import main as publish
@@ -57,8 +58,10 @@ def test_merged_groups_join_the_tables_and_are_not_run_again(tmp_path, capsys):
     # --report into a new directory with --merge: the merged groups' tables, nothing run, the
     # configuration's other groups said to be unfinished (publishing part of an evaluation)
     d = tmp_path / "d"
-    s = run_eval(eval_config("quick", seeds=[0, 1, 2], **KW), d, progress=False, report_only=True, merge=[pub])
+    s = run_eval(eval_config("quick", seeds=[0, 1, 2], **KW), d, progress=False, report_only=True, merge=[pub, b])
     assert sorted(s["merged"]) == ["single-dam@200 seed 0", "single-dam@200 seed 1"]
+    took = merge_groups(eval_config("quick", seeds=[0, 1], **KW), tmp_path / "f", [pub, b], lambda *g: False)
+    assert sorted(took) == ["single-dam@200 seed 0", "single-dam@200 seed 1"]          # in both: taken once
     assert any("seed 2" in m for m in s["missing"]) and not list((d / "runs").glob("*/seed2/*/result.json"))
     for table in ("table1", "table2"):
         assert _rows(d, table) == _rows(b, table), table

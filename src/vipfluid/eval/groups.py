@@ -109,7 +109,7 @@ def merge(cfg: EvalConfig, out: Path, sources, finished_here) -> list[str]:
     from ..io.output import write_json_atomic
     want = runs_identity(cfg)
     wanted = {(s, n, seed) for s in cfg.scenes for n in cfg.n_stars for seed in cfg.seeds_for(n)}
-    took = []
+    took, seen = [], set()
     for src in sources:
         src = Path(src)
         for p, g in find_groups(src):
@@ -129,6 +129,9 @@ def merge(cfg: EvalConfig, out: Path, sources, finished_here) -> list[str]:
             if have and have.get("merged_from") != str(p.resolve()) and have["table1"] != g["table1"]:
                 raise ConfigError(f"--merge: {key[0]}@{key[1]} seed {key[2]} is in {have['merged_from']} and, "
                                   f"with other values, in {p}; merge one of them")
+            if key in seen:
+                continue                            # the same values in an earlier source: taken once
+            seen.add(key)
             g = {**g, "merged_from": str(p.resolve())}
             write_json_atomic(group_file(out, *key), g)
             _copy_figures(src, out, f"{key[0]}@{key[1]}")
