@@ -354,3 +354,39 @@ def test_claims_are_checked_with_their_intervals():
     assert "| 16k | Faucet | 8 / 2 / 1 | 3 / 3 / 1 | 8 / 4 / 2 |" in text     # old Table 2: no speed-up rows
     assert "| 32k | none yet | – | – | 5 / 1 / 1 |" in text
     assert previous_markdown([], [], t1, t2, "x") == []
+
+
+def test_further_checks_read_the_fovea_against_fovfluids_interval_and_the_energy_against_its_band():
+    """paper.md's further checks: Ours's PSNR@fovea holds at or above the low end of FovFluid's
+    interval; SSIM-cumul and particles by pair_verdict; kinetic energy inside 0.8-1.1x HiRes's;
+    Ours-TSp against Ours on the model clock only where Ours's τ was < 0."""
+    from vipfluid.eval.paper import comparison_markdown, further_checks
+
+    def row(m, fov, lo, hi, cumul):
+        return {"scene": "faucet", "n_star": 16000, "method": m, "psnr_fovea": fov, "psnr_fovea_ci_low": lo,
+                "psnr_fovea_ci_high": hi, "ssim_cumul": cumul, "ssim_cumul_ci_low": None, "ssim_cumul_ci_high": None}
+
+    def row2(m, parts, ke, neg, sm):
+        return {"scene": "faucet", "n_star": 16000, "method": m, "particles_mean": parts, "ke_ratio": ke,
+                "ke_ratio_ci_low": None if ke is None else ke - 0.05, "ke_ratio_ci_high": None if ke is None else ke + 0.05,
+                "tau_neg_share": neg, "speedup_model": sm}
+
+    t1 = [row("fovfluid", 26.0, 25.0, 27.0, 0.90), row("vip", 25.5, 25.2, 25.8, 0.92)]
+    t2 = [row2("fovfluid", 70e3, 0.9, 0.0, 1.4), row2("vip", 60e3, 0.98, 0.0, 1.3), row2("vip-tsp", 60e3, 0.98, 0.0, 1.3)]
+    v = {c["metric"]: c["verdict"] for c in further_checks(t1, t2)}
+    assert v == {"fovea": "holds", "ssim_cumul": "holds", "particles": "fails", "ke": "holds", "tsp_model": "n/a (τ ≥ 0)"}
+    t1[1].update(psnr_fovea=24.9, psnr_fovea_ci_low=24.7, psnr_fovea_ci_high=25.1)    # below FovFluid's interval
+    t2[1].update(ke_ratio=0.78, ke_ratio_ci_low=0.73, ke_ratio_ci_high=0.83, tau_neg_share=0.5)   # straddles 0.8
+    t2[2].update(speedup_model=1.4)                                 # τ < 0 for Ours now: Ours-TSp ahead
+    v = {c["metric"]: c["verdict"] for c in further_checks(t1, t2)}
+    assert (v["fovea"], v["ke"], v["tsp_model"]) == ("fails", "tie", "holds")
+    t2[1].update(ke_ratio=0.5, ke_ratio_ci_low=0.45, ke_ratio_ci_high=0.55)
+    t2[2].update(speedup_model=1.2)
+    v = {c["metric"]: c["verdict"] for c in further_checks(t1, t2)}
+    assert (v["ke"], v["tsp_model"]) == ("fails", "fails")
+    t2[1].update(ke_ratio=None)                                      # a seed without the energy: no value
+    assert {c["metric"]: c["verdict"] for c in further_checks(t1, t2)}["ke"] == "–"
+    md = comparison_markdown(t1, t2)
+    assert "## Further checks" in md
+    assert "| Ours's PSNR@fovea within FovFluid's interval or above | fails (24.90±0.20 vs 26.00±1.00) |" in md
+    assert "At n* = 16k: 1 checks hold, 3 fail, 0 tie." in md

@@ -237,6 +237,91 @@ def claims_markdown(t1: list[dict], t2: list[dict]) -> list[str]:
     return lines
 
 
+# The rerun's own criteria beyond the paper's claims (issue 35, items 1-3): (key, label).
+FURTHER = (("fovea", "Ours's PSNR@fovea within FovFluid's interval or above"),
+           ("ssim_cumul", "SSIM-cumul: Ours ≥ FovFluid"),
+           ("particles", "particles: Ours ≥ FovFluid"),
+           ("ke", "kinetic energy, frames 151-200: Ours 0.8-1.1x HiRes's"),
+           ("tsp_model", "where τ < 0 for Ours (model clock): Ours-TSp faster than Ours"))
+KE_BAND = (0.8, 1.1)
+
+
+def further_checks(t1: list[dict], t2: list[dict]) -> list[dict]:
+    """The rerun's criteria beyond the claims, on every (scene, n*): Ours's PSNR@fovea at least the
+    low end of FovFluid's interval (one seed: FovFluid's value); Ours >= FovFluid in SSIM-cumul
+    and in mean particle count (pair_verdict: a tie where the intervals overlap); Ours's kinetic
+    energy over frames 151-200 / HiRes's inside KE_BAND (its interval wholly inside: holds, wholly
+    outside: fails, else tie); and, only where Ours's τ on the model clock was < 0 in some frame,
+    Ours-TSp's model-clock speed-up above Ours's. A check with a value missing is "–"."""
+    from ..metrics.tables import SCENE_ORDER
+    out = []
+    rank = {s: i for i, s in enumerate(SCENE_ORDER)}
+    for (scene, n) in sorted({(r["scene"], r["n_star"]) for r in t1 + t2},
+                             key=lambda k: (k[1], rank.get(k[0], len(rank)), k[0])):
+        r1 = {r["method"]: r for r in t1 if r["scene"] == scene and r["n_star"] == n}
+        r2 = {r["method"]: r for r in t2 if r["scene"] == scene and r["n_star"] == n}
+
+        def add(key, a, b, v, scene=scene, n=n):
+            out.append({"scene": scene, "n_star": n, "metric": key, "a_value": a, "b_value": b, "verdict": v})
+
+        if "vip" in r1 and "fovfluid" in r1:
+            a, b = _triple(r1["vip"], "psnr_fovea"), _triple(r1["fovfluid"], "psnr_fovea")
+            ib = _interval(b)
+            add("fovea", a, b, "–" if _num(a[0]) is None or ib is None else
+                "holds" if _num(a[0]) >= ib[0] - 1e-9 * abs(ib[0]) else "fails")
+            a, b = _triple(r1["vip"], "ssim_cumul"), _triple(r1["fovfluid"], "ssim_cumul")
+            add("ssim_cumul", a, b, pair_verdict(a, b))
+        if "vip" in r2 and "fovfluid" in r2:
+            a, b = _triple(r2["vip"], "particles_mean"), _triple(r2["fovfluid"], "particles_mean")
+            add("particles", a, b, pair_verdict(a, b))
+        if "vip" in r2:
+            a, iv = _triple(r2["vip"], "ke_ratio"), _interval(_triple(r2["vip"], "ke_ratio"))
+            lo, hi = KE_BAND
+            add("ke", a, KE_BAND, "–" if iv is None else "holds" if lo <= iv[0] and iv[1] <= hi else
+                "fails" if iv[1] < lo or iv[0] > hi else "tie")
+        if "vip" in r2 and "vip-tsp" in r2:
+            neg = _num(r2["vip"].get("tau_neg_share"))
+            a, b = _triple(r2["vip-tsp"], "speedup_model"), _triple(r2["vip"], "speedup_model")
+            add("tsp_model", a, b, "–" if neg is None else "n/a (τ ≥ 0)" if neg <= 0 else pair_verdict(a, b))
+    return out
+
+
+def further_markdown(t1: list[dict], t2: list[dict]) -> list[str]:
+    """paper.md's section of further checks (further_checks): a table per n*, a check a row."""
+    from ..metrics.tables import scene_name
+    cs = further_checks(t1, t2)
+    if not cs:
+        return []
+    # SSIM-cumul to 4 decimals (as FLIP): one seed's verdict can rest on the fourth
+    fmt = {"fovea": "psnr_fovea", "ssim_cumul": "flip", "particles": "particles", "ke": "ke", "tsp_model": "speedup"}
+    lines = ["## Further checks", "",
+             "The rerun's criteria beyond the paper's claims: Ours's foveal PSNR at least the low end of "
+             "FovFluid's interval (the paper: \"analogous to FovFluid, our method parallels HiRes in foveal "
+             "detail\"), Ours ≥ FovFluid in SSIM-cumul and in particle count (a tie where the intervals overlap), "
+             f"Ours's kinetic energy over frames 151-200 within {KE_BAND[0]}-{KE_BAND[1]}x HiRes's, and Ours-TSp "
+             "faster than Ours on the model clock where Ours's τ there was < 0 (n/a elsewhere). Counted apart "
+             "from the claims.", ""]
+    for n in sorted({c["n_star"] for c in cs}):
+        scenes = list(dict.fromkeys(c["scene"] for c in cs if c["n_star"] == n))
+        lines += [f"### n* = {_nstar(n)}", "", "| check | " + " | ".join(scene_name(s) for s in scenes) + " |",
+                  "|---|" + "---|" * len(scenes)]
+        for key, label in FURTHER:
+            cells = {}
+            for c in cs:
+                if c["n_star"] == n and c["metric"] == key:
+                    if c["verdict"] == "–":
+                        cells[c["scene"]] = "–"
+                        continue
+                    vs = _ours(c["a_value"], "ke") if key == "ke" else \
+                        f"{_ours(c['a_value'], fmt[key])} vs {_ours(c['b_value'], fmt[key])}"
+                    cells[c["scene"]] = f"{c['verdict']} ({vs})"
+            if cells:
+                lines.append(f"| {label} | " + " | ".join(cells.get(s, "–") for s in scenes) + " |")
+        k = {v: sum(c["verdict"] == v for c in cs if c["n_star"] == n) for v in VERDICTS}
+        lines += ["", f"At n* = {_nstar(n)}: {k['holds']} checks hold, {k['fails']} fail, {k['tie']} tie.", ""]
+    return lines
+
+
 VERDICTS = ("holds", "fails", "tie")
 
 
@@ -322,6 +407,7 @@ def comparison_markdown(t1: list[dict], t2: list[dict], resolution: str | None =
              f"display and machine differ). The paper's Table 1 is at n* = {TABLE1_N_STAR // 1000}k only; ours "
              "is compared with it whatever our n*. Generated by `vipfluid eval` (src/vipfluid/eval/paper.py).", ""]
     lines += claims_markdown(t1, t2)
+    lines += further_markdown(t1, t2)
     q_methods = METHODS[:4]
     res = f"; ours rendered at {resolution} px" if resolution else ""
     for (scene, n) in sorted({(r["scene"], r["n_star"]) for r in t1 + t2}, key=lambda k: (k[1], k[0])):
