@@ -225,6 +225,57 @@ def test_quick_preset_tables_are_complete_and_sane(quick):
     assert "| PSNR@salient |" in paper and "| runtime num. |" not in paper     # the paper has no n* = 500 row
 
 
+def test_every_group_carries_the_shift_check_and_paper_md_says_which_orderings_are_finer(quick):
+    """The shift check (eval-shift-floor.md): HiRes's frames 2, 5, 10 after its reference scored
+    against it in Table 1's regions, kept in the group file and set against each ordering."""
+    from vipfluid.eval.groups import group_file
+    from vipfluid.eval.report import SHIFT_FRAMES, shift_check
+    cfg, out, _ = quick
+    g = json.loads(group_file(out, "single-dam", cfg.n_stars[0], 0).read_text())
+    fit = [str(k) for k in SHIFT_FRAMES if cfg.compare_frame + k <= cfg.frames]       # quick: 40 frames
+    assert sorted(g["shift"], key=int) == fit and len(fit) >= 2
+    for k, q in g["shift"].items():
+        assert 10 < q["psnr_overall"] < 60 and 0 < q["flip_salient"] < 1 and 0 < q["ssim_static"] < 1, k
+    # the same numbers from the kept frames; and none from frames that are not this reference's
+    from vipfluid.eval.job import quality_masks, salient_rank
+    from vipfluid.metrics import camera_ppd, fovea_radius_px, read_png
+    from vipfluid.scenes import load_scene
+    ref_dir = job_dir(out, "single-dam", cfg.n_stars[0], 0, "hires")
+    ref = read_png(ref_dir / "reference.png")
+    meta = json.loads((ref_dir / "reference.json").read_text())
+    H, W = ref.shape[:2]
+    gaze = (meta["gaze_uv"][0] * W, meta["gaze_uv"][1] * H)
+    fov = load_scene("single-dam").camera.fov_y_deg
+    fpx, ppd = fovea_radius_px(fov, H, cfg.fovea_deg), camera_ppd(fov, H)
+    rank, _ = salient_rank(ref_dir)
+    masks = quality_masks((H, W), rank, gaze, fpx)
+    assert shift_check(cfg, ref_dir, ref, rank, gaze, fpx, ppd, masks) == g["shift"]
+    other = ref.copy()
+    other[0, 0] ^= 1
+    assert shift_check(cfg, ref_dir, other, rank, gaze, fpx, ppd, masks) is None
+    paper = (out / "paper.md").read_text()
+    assert "## How fine the orderings are: the shift check" in paper
+    assert "Shift check: HiRes k frames after its reference, against it (seeds 0)" in paper
+    assert "| spread |" in paper and "orderings with a shift check are finer than it" in paper
+
+
+def test_an_ordering_is_finer_than_the_shift_check_where_its_gap_is_below_the_spread():
+    from vipfluid.eval.paper import fineness, shift_markdown, shift_spread
+    t1 = [{"scene": "faucet", "n_star": 16000, "method": m, "psnr_salient": v, "psnr_fovea": v}
+          for m, v in (("lores", 20.0), ("fovfluid", 21.0), ("vip", 21.3))]
+    shift = [{"scene": "faucet", "n_star": 16000, "method": f"hires+{k}", "k": k, "psnr_salient": v,
+              "psnr_fovea": v, "seeds": [1]} for k, v in ((2, 23.0), (5, 22.5), (10, 22.2))]
+    assert shift_spread(shift, "faucet", 16000, "psnr_salient") == pytest.approx(0.8)
+    v = {(f["metric"], f["a"], f["b"]): f["verdict"] for f in fineness(t1, shift)}
+    assert v[("psnr_salient", "vip", "fovfluid")] == "finer"            # 0.3 < 0.8
+    assert v[("psnr_salient", "fovfluid", "lores")] == "coarser"        # 1.0 > 0.8
+    assert v[("psnr_fovea", "vip", "fovfluid")] == "finer"
+    assert {f["verdict"] for f in fineness(t1, [])} == {"–"}           # a group made before the check
+    text = "\n".join(shift_markdown(t1, shift))
+    assert "| Ours ≥ FovFluid, PSNR@salient | finer (gap 0.30, spread 0.80) |" in text
+    assert "At n* = 16k: 2 of the 3 orderings with a shift check are finer than it." in text
+
+
 def test_eval_resumes_and_refuses_another_configuration(quick):
     cfg, out, _ = quick
     before = (out / "table2.json").read_text()

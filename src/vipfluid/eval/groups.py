@@ -40,14 +40,15 @@ def group_file(out: Path, scene: str, n_star: int, seed: int) -> Path:
 
 
 def write_group(cfg: EvalConfig, out: Path, scene: str, n_star: int, seed: int, table1: dict, table2: dict,
-                runs: dict, temporal: dict, flip_ppd: float, code: str | None) -> Path:
-    """The group's file, from the runs finished here (``source`` local)."""
+                runs: dict, temporal: dict, flip_ppd: float, code: str | None, shift: dict | None = None) -> Path:
+    """The group's file, from the runs finished here (``source`` local); ``shift``: the shift check
+    (report.shift_check), None where HiRes's frames were gone."""
     from ..io.output import write_json_atomic
     p = group_file(out, scene, n_star, seed)
     write_json_atomic(p, {"group_version": GROUP_VERSION, "scene": scene, "n_star": n_star, "seed": seed,
                           "source": "local", "code": code, "identity": runs_identity(cfg),
                           "table1": table1, "table2": table2, "runs": runs, "temporal": temporal,
-                          "flip_ppd": flip_ppd})
+                          "flip_ppd": flip_ppd, "shift": shift})
     return p
 
 

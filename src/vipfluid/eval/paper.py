@@ -322,6 +322,100 @@ def further_markdown(t1: list[dict], t2: list[dict]) -> list[str]:
     return lines
 
 
+# The orderings held against the shift check (docs/decisions/eval-shift-floor.md): Table 1's claims
+# and the fovea, (metric, a, b).
+FINE_PAIRS = tuple((k, a, b) for k, a, b, _ in CLAIMS_T1) + (("psnr_fovea", "vip", "fovfluid"),)
+SHIFT_LABELS = {"psnr_fovea": "PSNR@fov", "psnr_salient": "PSNR@salient", "psnr_overall": "PSNR@overall",
+                "flip_salient": "FLIP@salient", "ssim_static": "SSIM-static"}
+
+
+def shift_spread(shift: list[dict], scene: str, n: int, metric: str) -> float | None:
+    """The shift check's spread in ``metric`` at (scene, n*): the largest minus the smallest of
+    HiRes's mean scores k frames after its reference (k = 2, 5, 10); None with fewer than two k."""
+    vs = [_num(r.get(metric)) for r in shift if r["scene"] == scene and r["n_star"] == n]
+    vs = [v for v in vs if v is not None]
+    return max(vs) - min(vs) if len(vs) >= 2 else None
+
+
+def fineness(t1: list[dict], shift: list[dict]) -> list[dict]:
+    """Each ordering of FINE_PAIRS on every (scene, n*): the gap between the two means against the
+    shift check's spread in that metric; "finer" where the gap is below it (the two differ by less
+    than a few frames of the reference's own motion change its score), "coarser" otherwise, "–"
+    without a shift check."""
+    from ..metrics.tables import SCENE_ORDER
+    rank = {s: i for i, s in enumerate(SCENE_ORDER)}
+    out = []
+    for (scene, n) in sorted({(r["scene"], r["n_star"]) for r in t1},
+                             key=lambda k: (k[1], rank.get(k[0], len(rank)), k[0])):
+        r1 = {r["method"]: r for r in t1 if r["scene"] == scene and r["n_star"] == n}
+        for key, a, b in FINE_PAIRS:
+            if a not in r1 or b not in r1:
+                continue
+            x, y = _num(r1[a].get(key)), _num(r1[b].get(key))
+            spread = shift_spread(shift, scene, n, key)
+            if x is None or y is None:
+                continue
+            gap = abs(x - y)
+            v = "–" if spread is None else "finer" if gap < spread else "coarser"
+            out.append({"scene": scene, "n_star": n, "metric": key, "a": a, "b": b, "gap": gap, "spread": spread,
+                        "verdict": v})
+    return out
+
+
+def shift_markdown(t1: list[dict], shift: list[dict]) -> list[str]:
+    """paper.md's section on how fine Table 1's orderings are against the shift check."""
+    from ..metrics import display_name
+    from ..metrics.tables import scene_name
+    fs = fineness(t1, shift)
+    if not fs:
+        return []
+    lines = ["## How fine the orderings are: the shift check", "",
+             "HiRes's own frames 2, 5 and 10 after its reference, scored against it in the same regions (each "
+             "scene's section below): what the flow's own motion costs a perfect simulation. An ordering is "
+             "*finer* than the shift check where the gap between the two methods is below the spread of those "
+             "three scores (the largest minus the smallest), so a few frames of phase explain it as well as "
+             "detail does; *coarser* otherwise; – where the group has no shift check (made before it, HiRes's "
+             "frames gone). docs/decisions/eval-shift-floor.md.", ""]
+    for n in sorted({f["n_star"] for f in fs}):
+        scenes = list(dict.fromkeys(f["scene"] for f in fs if f["n_star"] == n))
+        lines += [f"### n* = {_nstar(n)}", "", "| ordering | " + " | ".join(scene_name(s) for s in scenes) + " |",
+                  "|---|" + "---|" * len(scenes)]
+        rows = {}
+        for f in fs:
+            if f["n_star"] != n:
+                continue
+            rel = "≤" if f["metric"].startswith("flip") else "≥"
+            label = f"{display_name(f['a'])} {rel} {display_name(f['b'])}, {SHIFT_LABELS[f['metric']]}"
+            dig = 4 if f["metric"].startswith(("flip", "ssim")) else 2
+            cell = "–" if f["verdict"] == "–" else f"{f['verdict']} (gap {f['gap']:.{dig}f}, spread {f['spread']:.{dig}f})"
+            rows.setdefault(label, {})[f["scene"]] = cell
+        for label, cells in rows.items():
+            lines.append(f"| {label} | " + " | ".join(cells.get(s, "–") for s in scenes) + " |")
+        here = [f for f in fs if f["n_star"] == n and f["verdict"] != "–"]
+        finer = sum(f["verdict"] == "finer" for f in here)
+        lines += ["", f"At n* = {_nstar(n)}: {finer} of the {len(here)} orderings with a shift check are finer than it"
+                  + (f"; {sum(f['verdict'] == '–' for f in fs if f['n_star'] == n)} without one." if len(here) <
+                     sum(1 for f in fs if f["n_star"] == n) else "."), ""]
+    return lines
+
+
+def _shift_table(shift: list[dict], scene: str, n: int) -> list[str]:
+    """A scene's shift-check table: one row per k, Table 1's metrics, and their spread."""
+    rows = sorted((r for r in shift if r["scene"] == scene and r["n_star"] == n), key=lambda r: r["k"])
+    if not rows:
+        return []
+    keys = list(SHIFT_LABELS)
+    seeds = rows[0].get("seeds") or []
+    lines = [f"Shift check: HiRes k frames after its reference, against it (seeds {', '.join(map(str, seeds))})", "",
+             "| k | " + " | ".join(SHIFT_LABELS[k] for k in keys) + " |", "|---|" + "---|" * len(keys)]
+    for r in rows:
+        lines.append(f"| {r['k']} | " + " | ".join(_ours(_triple(r, k), k) for k in keys) + " |")
+    sp = [shift_spread(shift, scene, n, k) for k in keys]
+    lines.append("| spread | " + " | ".join("–" if v is None else f"{v:.4f}" if k.startswith(("flip", "ssim"))
+                                            else f"{v:.2f}" for k, v in zip(keys, sp, strict=True)) + " |")
+    return lines + [""]
+
+
 VERDICTS = ("holds", "fails", "tie")
 
 
@@ -393,9 +487,12 @@ def _triple(r: dict, key: str):
     return (r.get(key), r.get(f"{key}_ci_low"), r.get(f"{key}_ci_high"))
 
 
-def comparison_markdown(t1: list[dict], t2: list[dict], resolution: str | None = None) -> str:
+def comparison_markdown(t1: list[dict], t2: list[dict], resolution: str | None = None,
+                        shift: list[dict] | None = None) -> str:
     """paper.md: each row of our Tables 1 and 2 beside the paper's, with the ordering verdict;
-    ``resolution`` ('WxH') of our compared frames, stated under every table."""
+    ``resolution`` ('WxH') of our compared frames, stated under every table; ``shift``: the shift
+    check's rows (report.shift_rows), with how fine each ordering is against it."""
+    shift = shift or []
     from ..metrics.tables import scene_name
     lines = ["# Against the paper's Tables 1 and 2", "",
              "Ours and the paper's values side by side, methods in the order LoRes / FovFluid / Ours / Ours-TSp "
@@ -408,6 +505,7 @@ def comparison_markdown(t1: list[dict], t2: list[dict], resolution: str | None =
              "is compared with it whatever our n*. Generated by `vipfluid eval` (src/vipfluid/eval/paper.py).", ""]
     lines += claims_markdown(t1, t2)
     lines += further_markdown(t1, t2)
+    lines += shift_markdown(t1, shift)
     q_methods = METHODS[:4]
     res = f"; ours rendered at {resolution} px" if resolution else ""
     for (scene, n) in sorted({(r["scene"], r["n_star"]) for r in t1 + t2}, key=lambda k: (k[1], k[0])):
@@ -421,6 +519,7 @@ def comparison_markdown(t1: list[dict], t2: list[dict], resolution: str | None =
                 paper = dict(zip(q_methods, TABLE1[scene][key], strict=True))
                 lines.append(_line(label, key, ours, paper, q_methods))
             lines.append("")
+            lines += _shift_table(shift, scene, n)
         rows2 = {r["method"]: r for r in t2 if r["scene"] == scene and r["n_star"] == n}
         if rows2 and (scene, n) in TABLE2:
             ref = TABLE2[(scene, n)]

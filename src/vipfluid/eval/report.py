@@ -97,7 +97,54 @@ def table1_quality(cfg: EvalConfig, out: Path, scene: str, n: int, seed: int, re
         q[m].update({f"flip_{k}": masked_mean(err, mask) for k, mask in masks.items()})
         q[m]["salient_rank"] = rank_name
         q[m]["flip_ppd"] = ppd
+    q["hires"]["shift"] = shift_check(cfg, ref_dir, ref, rank, gaze_px, fovea_px, ppd, masks)
     return q
+
+
+SHIFT_FRAMES = (2, 5, 10)
+SHIFT_METRICS = ("psnr_fovea", "psnr_salient", "psnr_overall", "flip_fovea", "flip_salient", "flip_overall",
+                 "ssim_static")
+
+
+def shift_check(cfg: EvalConfig, ref_dir: Path, ref: np.ndarray, rank: np.ndarray, gaze_px, fovea_px: float,
+                ppd: float, masks: dict) -> dict | None:
+    """The shift check (docs/decisions/eval-shift-floor.md): HiRes's own frames k = SHIFT_FRAMES after
+    the reference, from its frames.npy, scored against the reference in Table 1's regions with
+    Table 1's metrics: what the flow's own motion over k frames costs a perfect simulation. {k:
+    {metric: value}} (keys as strings, as JSON keeps them); None where frames.npy is gone or its
+    frame at the reference is not the reference (then the frames are not this reference's)."""
+    from ..metrics import flip_map, masked_mean
+    from .job import quality
+    p = ref_dir / "frames.npy"
+    if not p.exists():
+        return None
+    frames = np.load(p, mmap_mode="r")
+    i0 = cfg.compare_frame - 1
+    if i0 >= len(frames) or not np.array_equal(np.asarray(frames[i0]), ref):
+        return None
+    out = {}
+    for k in SHIFT_FRAMES:
+        if i0 + k >= len(frames):
+            continue
+        img = np.ascontiguousarray(frames[i0 + k])
+        q = quality(ref, img, rank, gaze_px, fovea_px)
+        err = flip_map(ref, img, ppd)
+        q.update({f"flip_{r}": masked_mean(err, mask) for r, mask in masks.items()})
+        out[str(k)] = {m: q.get(m) for m in SHIFT_METRICS}
+    return out or None
+
+
+def shift_rows(scene: str, n: int, per_seed: dict[int, dict | None]) -> list[dict]:
+    """The shift check's rows of one (scene, n*) over the seeds that have one (a group made before
+    the check has none): one row per k, as Table 1's (mean and 95 % interval, n_seeds, seeds)."""
+    have = {s: v for s, v in per_seed.items() if v}
+    rows = []
+    for k in SHIFT_FRAMES:
+        got = {s: {"scene": scene, "n_star": n, "method": f"hires+{k}", **v[str(k)]} for s, v in have.items()
+               if str(k) in v}
+        if got:
+            rows.append({**over_seeds(got, SHIFT_METRICS), "k": k})
+    return rows
 
 
 T1_METRICS = ("psnr_fovea", "psnr_salient", "psnr_overall", "flip_fovea", "flip_salient", "flip_overall",
@@ -218,7 +265,7 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
     from .job import current
     from .layout import compare_dir, job_dir
     info = json.loads((out / "eval.json").read_text()).get("machine") or machine_info()
-    t1, t2 = [], []
+    t1, t2, tshift = [], [], []
     run_s = 0.0                                 # machine time of every finished run, whichever invocation ran it
     figs = out / "figures"
     figs.mkdir(exist_ok=True)
@@ -231,6 +278,7 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
             tag = f"{scene}@{n}"
             s1: dict[str, dict[int, dict]] = {m: {} for m in cfg.methods}     # method -> seed -> row
             s2: dict[str, dict[int, dict]] = {m: {} for m in cfg.methods}
+            shifts: dict[int, dict | None] = {}                                # seed -> shift check
             for seed in cfg.seeds_for(n):
                 if not all(current(job_dir(out, scene, n, seed, m) / "result.json", m) for m in cfg.methods):
                     g = merged(out, scene, n, seed)
@@ -240,6 +288,7 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
                     # ---- a group merged from another evaluation (eval/groups.py): its rows as they are
                     for m in cfg.methods:
                         s1[m][seed], s2[m][seed] = g["table1"][m], g["table2"][m]
+                    shifts[seed] = g.get("shift")
                     runs = g.get("runs") or {}
                     run_s += sum(r.get("run_s") or 0.0 for m, r in runs.items() if m in cfg.methods)
                     hosts.update(r["host"] for m, r in runs.items() if m in cfg.methods and r.get("host"))
@@ -262,6 +311,7 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
                                    **{k: q[k] for k in T1_METRICS if k != "ssim_cumul"},
                                    "ssim_cumul": r["quality"]["ssim_cumul"], "capped": q["capped"]}
                     ppds.add(round(q["flip_ppd"], 2))
+                shifts[seed] = qual["hires"]["shift"]
                 if qual["hires"]["salient_rank"] == "s":
                     old_refs.append(f"{tag} seed {seed}")
                 # ---- Table 2
@@ -288,7 +338,7 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
                                  "cpu": r.get("cpu") or _cpu_txt(job_dir(out, scene, n, seed, m)),
                                  "code": r.get("code"), "compare_version": r.get("compare_version")}
                              for m, r in res.items()},
-                            res["hires"]["temporal"], qual["hires"]["flip_ppd"], code)
+                            res["hires"]["temporal"], qual["hires"]["flip_ppd"], code, shift=shifts[seed])
             if not s1["hires"]:
                 continue
             if not any(t == tag for t, _ in fig_links):
@@ -297,6 +347,7 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
                     fig_links.append((tag, came))
             t1.extend(over_seeds(s1[m], T1_METRICS) for m in cfg.methods)
             t2.extend(over_seeds(s2[m], T2_METRICS) for m in cfg.methods)
+            tshift.extend(shift_rows(scene, n, shifts))
     if not t2:
         raise ConfigError(f"--out: no finished scene, n* and seed in {out} yet")
     ranked_by_s = f" (ranked by the clamped s for {', '.join(old_refs)}: reference made before F was kept)" if old_refs else ""
@@ -324,7 +375,7 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
     p1 = write_table1(t1, out, h1)
     p2 = write_table2(t2, out, h2)
     from .paper import comparison_markdown
-    paper_md = comparison_markdown(t1, t2, resolution=f"{cfg.width}x{cfg.height}")
+    paper_md = comparison_markdown(t1, t2, resolution=f"{cfg.width}x{cfg.height}", shift=tshift)
     write_atomic(out / "paper.md", lambda tmp: Path(tmp).write_text(paper_md))
     lines = ["# vipfluid eval", "", f"Command: `{command}`" if command else "", "",
              f"Machine: {machine}; {ran} run(s) computed in this invocation"
