@@ -256,24 +256,33 @@ def test_every_group_carries_the_shift_check_and_paper_md_says_which_orderings_a
     paper = (out / "paper.md").read_text()
     assert "## How fine the orderings are: the shift check" in paper
     assert "Shift check: HiRes k frames after its reference, against it (seeds 0)" in paper
-    assert "| spread |" in paper and "orderings with a shift check are finer than it" in paper
+    assert "| spread (a seed's largest - smallest, mean over seeds) |" in paper
+    assert "finer than the shift check:" in paper
 
 
 def test_an_ordering_is_finer_than_the_shift_check_where_its_gap_is_below_the_spread():
     from vipfluid.eval.paper import fineness, shift_markdown, shift_spread
     t1 = [{"scene": "faucet", "n_star": 16000, "method": m, "psnr_salient": v, "psnr_fovea": v}
           for m, v in (("lores", 20.0), ("fovfluid", 21.0), ("vip", 21.3))]
-    shift = [{"scene": "faucet", "n_star": 16000, "method": f"hires+{k}", "k": k, "psnr_salient": v,
-              "psnr_fovea": v, "seeds": [1]} for k, v in ((2, 23.0), (5, 22.5), (10, 22.2))]
-    assert shift_spread(shift, "faucet", 16000, "psnr_salient") == pytest.approx(0.8)
+    from vipfluid.eval.report import shift_rows
+    # two seeds whose k order differently: the spread is each seed's, averaged (0.8 and 0.6)
+    per_seed = {1: {"2": {"psnr_salient": 23.0, "psnr_fovea": 23.0}, "5": {"psnr_salient": 22.5, "psnr_fovea": 22.5},
+                    "10": {"psnr_salient": 22.2, "psnr_fovea": 22.2}},
+                2: {"2": {"psnr_salient": 22.0, "psnr_fovea": 22.0}, "5": {"psnr_salient": 22.6, "psnr_fovea": 22.6},
+                    "10": {"psnr_salient": 22.3, "psnr_fovea": 22.3}},
+                0: None}                                                # a group made before the check
+    shift = shift_rows("faucet", 16000, per_seed)
+    assert [r["k"] for r in shift] == [2, 5, 10, "spread"] and shift[0]["seeds"] == [1, 2]
+    assert shift[0]["psnr_salient"] == pytest.approx(22.5)
+    assert shift_spread(shift, "faucet", 16000, "psnr_salient") == pytest.approx(0.7)   # not 22.5 - 22.4
     v = {(f["metric"], f["a"], f["b"]): f["verdict"] for f in fineness(t1, shift)}
-    assert v[("psnr_salient", "vip", "fovfluid")] == "finer"            # 0.3 < 0.8
-    assert v[("psnr_salient", "fovfluid", "lores")] == "coarser"        # 1.0 > 0.8
+    assert v[("psnr_salient", "vip", "fovfluid")] == "finer"            # 0.3 < 0.7
+    assert v[("psnr_salient", "fovfluid", "lores")] == "coarser"        # 1.0 > 0.7
     assert v[("psnr_fovea", "vip", "fovfluid")] == "finer"
     assert {f["verdict"] for f in fineness(t1, [])} == {"–"}           # a group made before the check
     text = "\n".join(shift_markdown(t1, shift))
-    assert "| Ours ≥ FovFluid, PSNR@salient | finer (gap 0.30, spread 0.80) |" in text
-    assert "At n* = 16k: 2 of the 3 orderings with a shift check are finer than it." in text
+    assert "| Ours ≥ FovFluid, PSNR@salient | finer (gap 0.30, spread 0.70) |" in text
+    assert "At n* = 16k, finer than the shift check: 2 of the 3 orderings with one." in text
 
 
 def test_eval_resumes_and_refuses_another_configuration(quick):

@@ -331,10 +331,12 @@ SHIFT_LABELS = {"psnr_fovea": "PSNR@fov", "psnr_salient": "PSNR@salient", "psnr_
 
 def shift_spread(shift: list[dict], scene: str, n: int, metric: str) -> float | None:
     """The shift check's spread in ``metric`` at (scene, n*): the largest minus the smallest of
-    HiRes's mean scores k frames after its reference (k = 2, 5, 10); None with fewer than two k."""
-    vs = [_num(r.get(metric)) for r in shift if r["scene"] == scene and r["n_star"] == n]
-    vs = [v for v in vs if v is not None]
-    return max(vs) - min(vs) if len(vs) >= 2 else None
+    HiRes's scores k frames after its reference (k = 2, 5, 10) in each seed, the mean over the seeds
+    (the ``k`` = "spread" row of report.shift_rows); None without one."""
+    for r in shift:
+        if r["scene"] == scene and r["n_star"] == n and r["k"] == "spread":
+            return _num(r.get(metric))
+    return None
 
 
 def fineness(t1: list[dict], shift: list[dict]) -> list[dict]:
@@ -372,8 +374,8 @@ def shift_markdown(t1: list[dict], shift: list[dict]) -> list[str]:
     lines = ["## How fine the orderings are: the shift check", "",
              "HiRes's own frames 2, 5 and 10 after its reference, scored against it in the same regions (each "
              "scene's section below): what the flow's own motion costs a perfect simulation. An ordering is "
-             "*finer* than the shift check where the gap between the two methods is below the spread of those "
-             "three scores (the largest minus the smallest), so a few frames of phase explain it as well as "
+             "*finer* than the shift check where the gap between the two methods' means is below the spread of "
+             "those three scores (a seed's largest minus its smallest, the mean over the seeds with one), so a few frames of phase explain it as well as "
              "detail does; *coarser* otherwise; – where the group has no shift check (made before it, HiRes's "
              "frames gone). docs/decisions/eval-shift-floor.md.", ""]
     for n in sorted({f["n_star"] for f in fs}):
@@ -393,7 +395,7 @@ def shift_markdown(t1: list[dict], shift: list[dict]) -> list[str]:
             lines.append(f"| {label} | " + " | ".join(cells.get(s, "–") for s in scenes) + " |")
         here = [f for f in fs if f["n_star"] == n and f["verdict"] != "–"]
         finer = sum(f["verdict"] == "finer" for f in here)
-        lines += ["", f"At n* = {_nstar(n)}: {finer} of the {len(here)} orderings with a shift check are finer than it"
+        lines += ["", f"At n* = {_nstar(n)}, finer than the shift check: {finer} of the {len(here)} orderings with one"
                   + (f"; {sum(f['verdict'] == '–' for f in fs if f['n_star'] == n)} without one." if len(here) <
                      sum(1 for f in fs if f["n_star"] == n) else "."), ""]
     return lines
@@ -401,7 +403,8 @@ def shift_markdown(t1: list[dict], shift: list[dict]) -> list[str]:
 
 def _shift_table(shift: list[dict], scene: str, n: int) -> list[str]:
     """A scene's shift-check table: one row per k, Table 1's metrics, and their spread."""
-    rows = sorted((r for r in shift if r["scene"] == scene and r["n_star"] == n), key=lambda r: r["k"])
+    rows = sorted((r for r in shift if r["scene"] == scene and r["n_star"] == n and r["k"] != "spread"),
+                  key=lambda r: r["k"])
     if not rows:
         return []
     keys = list(SHIFT_LABELS)
@@ -411,8 +414,9 @@ def _shift_table(shift: list[dict], scene: str, n: int) -> list[str]:
     for r in rows:
         lines.append(f"| {r['k']} | " + " | ".join(_ours(_triple(r, k), k) for k in keys) + " |")
     sp = [shift_spread(shift, scene, n, k) for k in keys]
-    lines.append("| spread | " + " | ".join("–" if v is None else f"{v:.4f}" if k.startswith(("flip", "ssim"))
-                                            else f"{v:.2f}" for k, v in zip(keys, sp, strict=True)) + " |")
+    lines.append("| spread (a seed's largest - smallest, mean over seeds) | " + " | ".join(
+        "–" if v is None else f"{v:.4f}" if k.startswith(("flip", "ssim")) else f"{v:.2f}"
+        for k, v in zip(keys, sp, strict=True)) + " |")
     return lines + [""]
 
 

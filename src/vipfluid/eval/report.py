@@ -136,7 +136,9 @@ def shift_check(cfg: EvalConfig, ref_dir: Path, ref: np.ndarray, rank: np.ndarra
 
 def shift_rows(scene: str, n: int, per_seed: dict[int, dict | None]) -> list[dict]:
     """The shift check's rows of one (scene, n*) over the seeds that have one (a group made before
-    the check has none): one row per k, as Table 1's (mean and 95 % interval, n_seeds, seeds)."""
+    the check has none): one row per k, as Table 1's (mean and 95 % interval, n_seeds, seeds), and
+    a row ``k`` = "spread": each metric's largest minus smallest score over the k of a seed, over
+    the seeds (the yardstick of paper.fineness; a seed with fewer than two k has none)."""
     have = {s: v for s, v in per_seed.items() if v}
     rows = []
     for k in SHIFT_FRAMES:
@@ -144,6 +146,17 @@ def shift_rows(scene: str, n: int, per_seed: dict[int, dict | None]) -> list[dic
                if str(k) in v}
         if got:
             rows.append({**over_seeds(got, SHIFT_METRICS), "k": k})
+    spreads = {}
+    for s, v in have.items():
+        if len(v) < 2:
+            continue
+        row = {"scene": scene, "n_star": n, "method": "hires-shift-spread"}
+        for m in SHIFT_METRICS:
+            xs = [q.get(m) for q in v.values()]
+            row[m] = None if any(x is None for x in xs) else max(xs) - min(xs)
+        spreads[s] = row
+    if spreads:
+        rows.append({**over_seeds(spreads, SHIFT_METRICS), "k": "spread"})
     return rows
 
 
