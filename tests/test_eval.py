@@ -450,3 +450,19 @@ def test_further_checks_read_the_fovea_against_fovfluids_interval_and_the_energy
     assert "## Further checks" in md
     assert "| Ours's PSNR@fovea within FovFluid's interval or above | fails (24.90±0.20 vs 26.00±1.00) |" in md
     assert "At n* = 16k: 1 checks hold, 3 fail, 0 tie." in md
+
+
+def test_merged_figures_keep_the_first_sources_figure_whatever_its_suffix(tmp_path):
+    """A published figure is the JPEG of an evaluation directory's PNG: a later source's PNG of
+    the same figure (another seed) must not join the first source's JPEG."""
+    from vipfluid.eval.groups import _copy_figures
+    pub, run, out = tmp_path / "pub", tmp_path / "run", tmp_path / "out"
+    for d in (pub, run):
+        (d / "figures").mkdir(parents=True)
+    (pub / "figures" / "faucet@16000-figure8.jpg").write_bytes(b"seed 0")
+    (run / "figures" / "faucet@16000-figure8.png").write_bytes(b"seed 1")
+    (run / "figures" / "faucet@16000-series.png").write_bytes(b"seed 1 series")
+    _copy_figures(pub, out, "faucet@16000")
+    _copy_figures(run, out, "faucet@16000")
+    assert sorted(p.name for p in (out / "figures").iterdir()) == ["faucet@16000-figure8.jpg", "faucet@16000-series.png"]
+    assert (out / "figures" / "faucet@16000-figure8.jpg").read_bytes() == b"seed 0"

@@ -149,11 +149,17 @@ def _value(d: dict, dotted: str):
 
 
 def _copy_figures(src: Path, out: Path, tag: str) -> None:
+    """The figures of ``tag`` from ``src`` that ``out`` lacks. A figure is its name without the
+    suffix: a published one is a JPEG of the PNG an evaluation directory holds, and the first
+    source's figure (the first seed merged) must not be joined by another seed's under the other
+    suffix."""
     figs = out / "figures"
     figs.mkdir(parents=True, exist_ok=True)
+    have = {f.stem for f in figs.glob(f"{tag}-*") if f.suffix in (".png", ".jpg")}
     for f in sorted((src / "figures").glob(f"{tag}-*")):
-        if f.suffix in (".png", ".jpg") and not (figs / f.name).exists():
+        if f.suffix in (".png", ".jpg") and f.stem not in have:
             shutil.copyfile(f, figs / f.name)
+            have.add(f.stem)
 
 
 def merged_figures(out: Path, tag: str) -> list[Path]:
