@@ -446,6 +446,15 @@ def test_further_checks_read_the_fovea_against_fovfluids_interval_and_the_energy
     assert (v["ke"], v["tsp_model"]) == ("fails", "fails")
     t2[1].update(ke_ratio=None)                                      # a seed without the energy: no value
     assert {c["metric"]: c["verdict"] for c in further_checks(t1, t2)}["ke"] == "–"
+    # ... unless some seeds recorded it: the check reads those, and says which
+    from vipfluid.eval.report import ke_over_recorded
+    rec = ke_over_recorded({0: {"ke_ratio": None}, 1: {"ke_ratio": 0.92}, 2: {"ke_ratio": 0.96}})
+    assert rec["ke_ratio_recorded_seeds"] == [1, 2] and rec["ke_ratio_recorded"] == pytest.approx(0.94)
+    assert ke_over_recorded({0: {"ke_ratio": None}}) == {}
+    t2[1].update(rec)
+    assert {c["metric"]: c["verdict"] for c in further_checks(t1, t2)}["ke"] == "tie"   # 0.94 ± 0.25
+    assert "seed(s) 1, 2, the others did not record it" in comparison_markdown(t1, t2)
+    t2[1].update({k: None for k in rec})
     md = comparison_markdown(t1, t2)
     assert "## Further checks" in md
     assert "| Ours's PSNR@fovea within FovFluid's interval or above | fails (24.90±0.20 vs 26.00±1.00) |" in md

@@ -275,7 +275,10 @@ def further_checks(t1: list[dict], t2: list[dict]) -> list[dict]:
             a, b = _triple(r2["vip"], "particles_mean"), _triple(r2["fovfluid"], "particles_mean")
             add("particles", a, b, pair_verdict(a, b))
         if "vip" in r2:
-            a, iv = _triple(r2["vip"], "ke_ratio"), _interval(_triple(r2["vip"], "ke_ratio"))
+            key = "ke_ratio" if _num(r2["vip"].get("ke_ratio")) is not None else "ke_ratio_recorded"
+            a, iv = _triple(r2["vip"], key), _interval(_triple(r2["vip"], key))
+            if key == "ke_ratio_recorded" and iv is not None:     # over the seeds that recorded it
+                a = (*a, r2["vip"].get("ke_ratio_recorded_seeds"))
             lo, hi = KE_BAND
             add("ke", a, KE_BAND, "–" if iv is None else "holds" if lo <= iv[0] and iv[1] <= hi else
                 "fails" if iv[1] < lo or iv[0] > hi else "tie")
@@ -312,8 +315,12 @@ def further_markdown(t1: list[dict], t2: list[dict]) -> list[str]:
                     if c["verdict"] == "–":
                         cells[c["scene"]] = "–"
                         continue
-                    vs = _ours(c["a_value"], "ke") if key == "ke" else \
-                        f"{_ours(c['a_value'], fmt[key])} vs {_ours(c['b_value'], fmt[key])}"
+                    if key == "ke":
+                        vs = _ours(c["a_value"][:3], "ke")
+                        if len(c["a_value"]) > 3:
+                            vs += f"; seed(s) {', '.join(map(str, c['a_value'][3]))}, the others did not record it"
+                    else:
+                        vs = f"{_ours(c['a_value'], fmt[key])} vs {_ours(c['b_value'], fmt[key])}"
                     cells[c["scene"]] = f"{c['verdict']} ({vs})"
             if cells:
                 lines.append(f"| {label} | " + " | ".join(cells.get(s, "–") for s in scenes) + " |")
@@ -395,9 +402,12 @@ def shift_markdown(t1: list[dict], shift: list[dict]) -> list[str]:
             lines.append(f"| {label} | " + " | ".join(cells.get(s, "–") for s in scenes) + " |")
         here = [f for f in fs if f["n_star"] == n and f["verdict"] != "–"]
         finer = sum(f["verdict"] == "finer" for f in here)
+        without = sum(f["verdict"] == "–" for f in fs if f["n_star"] == n)
+        if not here:
+            lines += ["", f"At n* = {_nstar(n)} no group has a shift check yet ({without} orderings).", ""]
+            continue
         lines += ["", f"At n* = {_nstar(n)}, finer than the shift check: {finer} of the {len(here)} orderings with one"
-                  + (f"; {sum(f['verdict'] == '–' for f in fs if f['n_star'] == n)} without one." if len(here) <
-                     sum(1 for f in fs if f["n_star"] == n) else "."), ""]
+                  + (f"; {without} without one." if without else "."), ""]
     return lines
 
 

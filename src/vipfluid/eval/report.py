@@ -63,6 +63,19 @@ def energy_ratio(row: dict, ref: dict) -> float | None:
     return a / b if a is not None and b else None
 
 
+def ke_over_recorded(per_seed: dict[int, dict]) -> dict:
+    """Table 2's energy ratio over the seeds that recorded it, where some did not (their cell stays
+    empty: every cell is over all its seeds): ``ke_ratio_recorded`` (mean, _ci_low, _ci_high) and
+    ``ke_ratio_recorded_seeds``; {} where none did. paper.md's further checks read it."""
+    from ..metrics.stats import mean_ci
+    have = sorted(s for s, r in per_seed.items() if r.get("ke_ratio") is not None)
+    if not have:
+        return {}
+    mean, lo, hi = mean_ci([per_seed[s]["ke_ratio"] for s in have])
+    return {"ke_ratio_recorded": mean, "ke_ratio_recorded_ci_low": lo, "ke_ratio_recorded_ci_high": hi,
+            "ke_ratio_recorded_seeds": have}
+
+
 def table1_quality(cfg: EvalConfig, out: Path, scene: str, n: int, seed: int, res: dict) -> dict:
     """Table 1's PSNRs, FLIPs and SSIM-static of every method for one seed, recomputed from the
     compared frames kept as PNG (runs/.../compare.png, HiRes reference.png) and the reference's
@@ -359,7 +372,11 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
                 if came:
                     fig_links.append((tag, came))
             t1.extend(over_seeds(s1[m], T1_METRICS) for m in cfg.methods)
-            t2.extend(over_seeds(s2[m], T2_METRICS) for m in cfg.methods)
+            for m in cfg.methods:
+                row = over_seeds(s2[m], T2_METRICS)
+                if row["ke_ratio"] is None:          # a seed made before the energy was recorded
+                    row.update(ke_over_recorded(s2[m]))
+                t2.append(row)
             tshift.extend(shift_rows(scene, n, shifts))
     if not t2:
         raise ConfigError(f"--out: no finished scene, n* and seed in {out} yet")
