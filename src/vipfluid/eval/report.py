@@ -292,6 +292,7 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
     from .layout import compare_dir, job_dir
     info = json.loads((out / "eval.json").read_text()).get("machine") or machine_info()
     t1, t2, tshift = [], [], []
+    ke_rec: dict[tuple, dict] = {}              # (scene, n*, method) -> paper.md's energy over the seeds with it
     run_s = 0.0                                 # machine time of every finished run, whichever invocation ran it
     figs = out / "figures"
     figs.mkdir(exist_ok=True)
@@ -375,7 +376,7 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
             for m in cfg.methods:
                 row = over_seeds(s2[m], T2_METRICS)
                 if row["ke_ratio"] is None:          # a seed made before the energy was recorded
-                    row.update(ke_over_recorded(s2[m]))
+                    ke_rec[(scene, n, m)] = ke_over_recorded(s2[m])
                 t2.append(row)
             tshift.extend(shift_rows(scene, n, shifts))
     if not t2:
@@ -405,7 +406,8 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
     p1 = write_table1(t1, out, h1)
     p2 = write_table2(t2, out, h2)
     from .paper import comparison_markdown
-    paper_md = comparison_markdown(t1, t2, resolution=f"{cfg.width}x{cfg.height}", shift=tshift)
+    t2_paper = [{**r, **ke_rec.get((r["scene"], r["n_star"], r["method"]), {})} for r in t2]
+    paper_md = comparison_markdown(t1, t2_paper, resolution=f"{cfg.width}x{cfg.height}", shift=tshift)
     write_atomic(out / "paper.md", lambda tmp: Path(tmp).write_text(paper_md))
     lines = ["# vipfluid eval", "", f"Command: `{command}`" if command else "", "",
              f"Machine: {machine}; {ran} run(s) computed in this invocation"
