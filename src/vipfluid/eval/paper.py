@@ -133,6 +133,22 @@ def verdict(c: dict[str, list[str]]) -> str:
     return "; ".join(parts) if parts else "–"
 
 
+def _groups(rows: list[dict]) -> list[tuple[str, int]]:
+    """The (scene, n*) pairs of ``rows`` in paper.md's order: by n*, then the tables' scene order."""
+    from ..metrics.tables import SCENE_ORDER
+    rank = {s: i for i, s in enumerate(SCENE_ORDER)}
+    return sorted({(r["scene"], r["n_star"]) for r in rows}, key=lambda k: (k[1], rank.get(k[0], len(rank)), k[0]))
+
+
+def _nstar_head(first: str, n: int, cs: list[dict]) -> tuple[list[str], list[str]]:
+    """The scenes of ``cs`` at n* ``n`` (in their order) and the head of its table: the n* heading
+    and a column per scene after ``first``."""
+    from ..metrics.tables import scene_name
+    scenes = list(dict.fromkeys(c["scene"] for c in cs if c["n_star"] == n))
+    return scenes, [f"### n* = {_nstar(n)}", "", f"| {first} | " + " | ".join(scene_name(s) for s in scenes) + " |",
+                    "|---|" + "---|" * len(scenes)]
+
+
 # What the method claims (issue 16): (metric, better method, worse method, higher is better).
 CLAIMS_T1 = tuple((k, a, b, k != "flip_salient") for k in ("psnr_salient", "psnr_overall", "flip_salient")
                   for a, b in (("vip", "fovfluid"), ("fovfluid", "lores"))) + (("ssim_static", "vip", "fovfluid", True),)
@@ -161,11 +177,8 @@ def claims(t1: list[dict], t2: list[dict]) -> list[dict]:
     Ours >= FovFluid in SSIM-static) and Table 2's speed-ups (Ours-TSp and Ours faster than
     HiRes, speed-up > 1, on both clocks), each "holds", "fails" or "tie" (pair_verdict); plus,
     per (scene, n*), how often Ours-TSp's τ was < 0 and its solved share."""
-    from ..metrics.tables import SCENE_ORDER
     out = []
-    rank = {s: i for i, s in enumerate(SCENE_ORDER)}
-    for (scene, n) in sorted({(r["scene"], r["n_star"]) for r in t1 + t2},
-                             key=lambda k: (k[1], rank.get(k[0], len(rank)), k[0])):
+    for (scene, n) in _groups(t1 + t2):
         r1 = {r["method"]: r for r in t1 if r["scene"] == scene and r["n_star"] == n}
         r2 = {r["method"]: r for r in t2 if r["scene"] == scene and r["n_star"] == n}
         for key, a, b, up in CLAIMS_T1:
@@ -199,7 +212,6 @@ def _tsp_verdict(neg: float | None, active: float | None) -> str:
 def claims_markdown(t1: list[dict], t2: list[dict]) -> list[str]:
     """The "claims" section of paper.md: one table per n*, a claim a row, a scene a column."""
     from ..metrics import display_name
-    from ..metrics.tables import scene_name
     cs = claims(t1, t2)
     if not cs:
         return []
@@ -210,9 +222,8 @@ def claims_markdown(t1: list[dict], t2: list[dict]) -> list[str]:
              "the share of Ours-TSp's frames whose τ (Eq. 11, on the clock Alg. 3 ran on) was < 0, and its mean "
              "share of solved particles (1: Alg. 3 never acted, so Ours-TSp is Ours).", ""]
     for n in sorted({c["n_star"] for c in cs}):
-        scenes = [s for s in dict.fromkeys(c["scene"] for c in cs if c["n_star"] == n)]
-        lines += [f"### n* = {_nstar(n)}", "", "| claim | " + " | ".join(scene_name(s) for s in scenes) + " |",
-                  "|---|" + "---|" * len(scenes)]
+        scenes, head = _nstar_head("claim", n, cs)
+        lines += head
         rows = {}
         for c in cs:
             if c["n_star"] != n:
@@ -253,11 +264,8 @@ def further_checks(t1: list[dict], t2: list[dict]) -> list[dict]:
     energy over frames 151-200 / HiRes's inside KE_BAND (its interval wholly inside: holds, wholly
     outside: fails, else tie); and, only where Ours's τ on the model clock was < 0 in some frame,
     Ours-TSp's model-clock speed-up above Ours's. A check with a value missing is "–"."""
-    from ..metrics.tables import SCENE_ORDER
     out = []
-    rank = {s: i for i, s in enumerate(SCENE_ORDER)}
-    for (scene, n) in sorted({(r["scene"], r["n_star"]) for r in t1 + t2},
-                             key=lambda k: (k[1], rank.get(k[0], len(rank)), k[0])):
+    for (scene, n) in _groups(t1 + t2):
         r1 = {r["method"]: r for r in t1 if r["scene"] == scene and r["n_star"] == n}
         r2 = {r["method"]: r for r in t2 if r["scene"] == scene and r["n_star"] == n}
 
@@ -291,7 +299,6 @@ def further_checks(t1: list[dict], t2: list[dict]) -> list[dict]:
 
 def further_markdown(t1: list[dict], t2: list[dict]) -> list[str]:
     """paper.md's section of further checks (further_checks): a table per n*, a check a row."""
-    from ..metrics.tables import scene_name
     cs = further_checks(t1, t2)
     if not cs:
         return []
@@ -305,9 +312,8 @@ def further_markdown(t1: list[dict], t2: list[dict]) -> list[str]:
              "faster than Ours on the model clock where Ours's τ there was < 0 (n/a elsewhere). Counted apart "
              "from the claims.", ""]
     for n in sorted({c["n_star"] for c in cs}):
-        scenes = list(dict.fromkeys(c["scene"] for c in cs if c["n_star"] == n))
-        lines += [f"### n* = {_nstar(n)}", "", "| check | " + " | ".join(scene_name(s) for s in scenes) + " |",
-                  "|---|" + "---|" * len(scenes)]
+        scenes, head = _nstar_head("check", n, cs)
+        lines += head
         for key, label in FURTHER:
             cells = {}
             for c in cs:
@@ -351,11 +357,8 @@ def fineness(t1: list[dict], shift: list[dict]) -> list[dict]:
     shift check's spread in that metric; "finer" where the gap is below it (the two differ by less
     than a few frames of the reference's own motion change its score), "coarser" otherwise, "–"
     without a shift check."""
-    from ..metrics.tables import SCENE_ORDER
-    rank = {s: i for i, s in enumerate(SCENE_ORDER)}
     out = []
-    for (scene, n) in sorted({(r["scene"], r["n_star"]) for r in t1},
-                             key=lambda k: (k[1], rank.get(k[0], len(rank)), k[0])):
+    for (scene, n) in _groups(t1):
         r1 = {r["method"]: r for r in t1 if r["scene"] == scene and r["n_star"] == n}
         for key, a, b in FINE_PAIRS:
             if a not in r1 or b not in r1:
@@ -374,7 +377,6 @@ def fineness(t1: list[dict], shift: list[dict]) -> list[dict]:
 def shift_markdown(t1: list[dict], shift: list[dict]) -> list[str]:
     """paper.md's section on how fine Table 1's orderings are against the shift check."""
     from ..metrics import display_name
-    from ..metrics.tables import scene_name
     fs = fineness(t1, shift)
     if not fs:
         return []
@@ -386,9 +388,8 @@ def shift_markdown(t1: list[dict], shift: list[dict]) -> list[str]:
              "detail does; *coarser* otherwise; – where the group has no shift check (made before it, HiRes's "
              "frames gone). docs/decisions/eval-shift-floor.md.", ""]
     for n in sorted({f["n_star"] for f in fs}):
-        scenes = list(dict.fromkeys(f["scene"] for f in fs if f["n_star"] == n))
-        lines += [f"### n* = {_nstar(n)}", "", "| ordering | " + " | ".join(scene_name(s) for s in scenes) + " |",
-                  "|---|" + "---|" * len(scenes)]
+        scenes, head = _nstar_head("ordering", n, fs)
+        lines += head
         rows = {}
         for f in fs:
             if f["n_star"] != n:
