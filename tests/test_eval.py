@@ -475,3 +475,40 @@ def test_merged_figures_keep_the_first_sources_figure_whatever_its_suffix(tmp_pa
     _copy_figures(run, out, "faucet@16000")
     assert sorted(p.name for p in (out / "figures").iterdir()) == ["faucet@16000-figure8.jpg", "faucet@16000-series.png"]
     assert (out / "figures" / "faucet@16000-figure8.jpg").read_bytes() == b"seed 0"
+
+
+def test_a_pause_file_holds_a_run_between_frames_and_its_wait_is_in_no_timing(quick, tmp_path, monkeypatch):
+    """``touch OUT/PAUSE`` (executors.run_job passes its path to every job): the job waits before
+    its next frame, and the wait is left out of run_s and of every frame's wall_ms, recorded as
+    paused_s with the frames it came before; nothing else in the run changes."""
+    import threading
+    from vipfluid.eval import job
+    cfg, out, _ = quick
+    d = job_dir(out, cfg.scenes[0], cfg.n_stars[0], 0, "lores")
+    before = json.loads((d / "result.json").read_text())
+    assert before["paused_s"] == 0.0 and before["paused_before_frames"] == []
+    pause = tmp_path / "PAUSE"
+    pause.touch()
+    monkeypatch.setenv(job.PAUSE_ENV, str(pause))
+    threading.Timer(2.0, pause.unlink).start()
+    spec = json.loads((d / "spec.json").read_text())
+    spec["dir"] = str(tmp_path / "lores")
+    job.run(spec)
+    r = json.loads((tmp_path / "lores" / "result.json").read_text())
+    assert 1.9 <= r["paused_s"] < 10.0 and r["paused_before_frames"] == [1]
+    assert max(row["wall_ms"] for row in r["rows"]) < 1900.0
+
+    def untimed(rows):
+        timed = {"wall_ms", "adapt_ms"} | ({"clock_ms", "tau"} if rows[0]["clock"] == "wall" else set())
+        return [{k: x for k, x in row.items() if k not in timed} for row in rows]
+    assert untimed(r["rows"]) == untimed(before["rows"]) and r["quality"] == before["quality"]
+    assert job.hold_while_paused(pause) == 0.0 and job.hold_while_paused(None) == 0.0
+
+
+def test_runs_md_says_which_runs_were_paused():
+    from vipfluid.eval.publish import runs_table
+    g = {"scene": "single-dam", "n_star": 500, "seed": 0,
+         "runs": {"hires": {"run_s": 100.0, "host": "h", "code": "abc"},
+                  "vip": {"run_s": 80.0, "paused_s": 12.4, "host": "h", "code": "abc"}}}
+    row = [ln for ln in runs_table([g]).splitlines() if ln.startswith("| single-dam@500")][0]
+    assert "| 100 |" in row and "| 80 (+12 paused) |" in row and "| 0.05 |" in row

@@ -10,6 +10,7 @@ reference), checkpoint.npz, reference.png and saliency.npy/.png (the salient-reg
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -18,6 +19,25 @@ import numpy as np
 
 from ..state import State
 from .config import EvalConfig
+
+
+PAUSE_ENV = "VIPFLUID_PAUSE_FILE"
+"""The file whose presence holds a run between two frames (set by executors.run_job to OUT/PAUSE)."""
+
+
+def hold_while_paused(pause_file: Path | None, poll_s: float = 1.0) -> float:
+    """Wait while ``pause_file`` exists; the seconds waited (0 when it does not). Called between two
+    frames, so no frame's wall_ms (Simulation.step's own timer, the wall clock of Table 2 and of
+    Alg. 3's τ) holds any of the wait: unlike a SIGSTOP, which lands inside a frame."""
+    if pause_file is None or not pause_file.exists():
+        return 0.0
+    t = time.perf_counter()
+    print(f"paused: {pause_file} exists (remove it to go on)", flush=True)
+    while pause_file.exists():
+        time.sleep(poll_s)
+    waited = time.perf_counter() - t
+    print(f"resumed after {waited:.0f} s", flush=True)
+    return waited
 
 
 def _render(renderer, state, **kw) -> np.ndarray:
@@ -124,8 +144,14 @@ def run(spec: dict) -> dict:
     else:
         ref_frames = np.load(ref_dir / "frames.npy", mmap_mode="r")
     rows, ssims = [], []
+    pause = Path(os.environ[PAUSE_ENV]) if os.environ.get(PAUSE_ENV) else None
+    paused_s, paused_at = 0.0, []
     t0 = time.perf_counter()
     for k in range(1, cfg.frames + 1):
+        waited = hold_while_paused(pause)
+        if waited:
+            paused_s += waited
+            paused_at.append(k)
         st = sim.step()
         state = sim.state()
         # the whole liquid's kinetic energy (J): Table 2's energy against HiRes (report.perf_row)
@@ -151,13 +177,13 @@ def run(spec: dict) -> dict:
             write_png(out / "saliency.png", _saliency_png(sal["s"]))
             write_png(out / "reference.png", img)
             write_json_atomic(out / "reference.json", {"gaze_uv": [float(u) for u in gs.uv], "time": sim.time})
-    run_s = time.perf_counter() - t0
+    run_s = time.perf_counter() - t0 - paused_s       # the pauses between frames left out
     if is_ref:
         ref_frames.flush()
     from ..io.output import machine_info
     info = machine_info()
     result = {"scene": scene, "n_star": n_star, "seed": seed, "method": method, "rows": rows, "ssim_per_frame": ssims,
-              "run_s": run_s, "arch": sim.arch, "host": info["hostname"], "cpu": info.get("cpu_model"),
+              "run_s": run_s, "paused_s": paused_s, "paused_before_frames": paused_at, "arch": sim.arch, "host": info["hostname"], "cpu": info.get("cpu_model"),
               "code": info.get("git_commit"),
               "temporal": sim.temporal_cfg.model_dump(mode="json"), "config": sim.describe()}
     del sim

@@ -64,7 +64,7 @@ def runs_table(groups: list[dict]) -> str:
     methods = ("hires", "lores", "fovfluid", "vip", "vip-tsp")
     lines = ["# The runs behind the tables", "",
              "Machine time of each run (`run_s`: the 200 frames from the initial state, rendering and "
-             "per-frame SSIM included; the 5 compared frames after the checkpoint not), its host and CPU, from "
+             "per-frame SSIM included; the 5 compared frames after the checkpoint not; '+P paused': P s held between two frames by `OUT/PAUSE`, not in run_s nor in any frame's time), its host and CPU, from "
              "each group file (groups/SCENE@N/seedS.json); code: the commits its runs ran at ('?': a run "
              "made before runs recorded it; each run's `compare_version` in the group file says which comparison Table 1 took, eval/job.py). A (scene, n*, seed) is one machine: "
              "its wall-clock speed-ups are ratios within it.", "",
@@ -77,11 +77,18 @@ def runs_table(groups: list[dict]) -> str:
         total += s
         hosts = sorted({r["host"] for r in runs.values() if r.get("host")})
         cpus = sorted({r["cpu"] for r in runs.values() if r.get("cpu")})
-        cells = [f"{runs[m]['run_s']:.0f}" if runs.get(m, {}).get("run_s") is not None else "–" for m in methods]
+        cells = [_run_cell(runs.get(m) or {}) for m in methods]
         lines.append(f"| {g['scene']}@{g['n_star']} | {g['seed']} | " + " | ".join(cells)
                      + f" | {s / 3600:.2f} | {', '.join(hosts) or '?'} | {', '.join(cpus) or '?'} | {_codes(g)} |")
     lines += ["", f"All finished runs: {total / 3600:.2f} h of machine time.", ""]
     return "\n".join(lines)
+
+
+def _run_cell(r: dict) -> str:
+    """A run's run_s, and the time it was held by OUT/PAUSE (between frames, not in run_s) if any."""
+    if r.get("run_s") is None:
+        return "–"
+    return f"{r['run_s']:.0f}" + (f" (+{r['paused_s']:.0f} paused)" if r.get("paused_s") else "")
 
 
 def _codes(g: dict) -> str:

@@ -363,7 +363,8 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
                 write_group(cfg, out, scene, n, seed, seed_rows(s1, seed), seed_rows(s2, seed),
                             {m: {"run_s": r.get("run_s"), "host": r.get("host"),
                                  "cpu": r.get("cpu") or _cpu_txt(job_dir(out, scene, n, seed, m)),
-                                 "code": r.get("code"), "compare_version": r.get("compare_version")}
+                                 "code": r.get("code"), "compare_version": r.get("compare_version"),
+                                 **({"paused_s": r["paused_s"]} if r.get("paused_s") else {})}
                              for m, r in res.items()},
                             res["hires"]["temporal"], qual["hires"]["flip_ppd"], code, shift=shifts[seed])
             if not s1["hires"]:
