@@ -182,9 +182,12 @@ def run(spec: dict) -> dict:
         ref_frames.flush()
     from ..io.output import machine_info
     info = machine_info()
+    cpu = info.get("cpu_model")
+    if info.get("cpu_detail"):            # runs.md: a VM's "AMD EPYC" may be any generation
+        cpu = f"{cpu or '?'} ({info['cpu_detail']})"
     result = {"scene": scene, "n_star": n_star, "seed": seed, "method": method, "rows": rows, "ssim_per_frame": ssims,
-              "run_s": run_s, "paused_s": paused_s, "paused_before_frames": paused_at, "arch": sim.arch, "host": info["hostname"], "cpu": info.get("cpu_model"),
-              "code": info.get("git_commit"),
+              "run_s": run_s, "paused_s": paused_s, "paused_before_frames": paused_at,
+              "arch": sim.arch, "host": info["hostname"], "cpu": cpu, "code": info.get("git_commit"),
               "temporal": sim.temporal_cfg.model_dump(mode="json"), "config": sim.describe()}
     del sim
     result.update(compare(spec, cfg, is_ref))

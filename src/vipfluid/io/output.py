@@ -72,6 +72,9 @@ def machine_info() -> dict:
                     break
     except OSError:
         pass
+    detail = cpu_detail()
+    if detail:
+        info["cpu_detail"] = detail
     try:
         here = Path(__file__).resolve().parent
         rev = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5)
@@ -82,6 +85,37 @@ def machine_info() -> dict:
     except (OSError, subprocess.SubprocessError):
         pass
     return info
+
+
+def cpu_detail(cpuinfo: str = "/proc/cpuinfo", cache: str = "/sys/devices/system/cpu/cpu0/cache") -> str | None:
+    """What tells two CPUs of one model name apart (a VM's "AMD EPYC" may be any generation): family,
+    model and stepping, and the first core's caches, e.g. "family 26 model 2 stepping 1; L1d 48K
+    L1i 32K L2 1024K L3 32768K". None where Linux does not say."""
+    parts = []
+    try:
+        with open(cpuinfo) as f:
+            fields = {}
+            for line in f:
+                if not line.strip():
+                    break                                   # the first processor's block
+                k, _, v = line.partition(":")
+                fields[k.strip()] = v.strip()
+        ids = [f"{k} {fields[k]}" for k in ("cpu family", "model", "stepping") if fields.get(k)]
+        if ids:
+            parts.append(" ".join(ids).replace("cpu family", "family"))
+    except OSError:
+        pass
+    caches = []
+    for d in sorted(Path(cache).glob("index*")):
+        try:
+            level, kind, size = ((d / n).read_text().strip() for n in ("level", "type", "size"))
+        except OSError:
+            continue
+        suffix = {"Data": "d", "Instruction": "i"}.get(kind, "")
+        caches.append(f"L{level}{suffix} {size}")
+    if caches:
+        parts.append(" ".join(caches))
+    return "; ".join(parts) or None
 
 
 class RunWriter:
