@@ -3,7 +3,11 @@ note, every docs/ link in it resolves, and the README stays a front door (issue 
 two-command quick start near the top, at most ten known limits each linking to its measurement,
 and every relative link of the user pages resolving."""
 import re
+import shutil
+import subprocess
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
@@ -46,3 +50,16 @@ def test_user_pages_links_resolve():
         for target in _relative_links(page):
             if target:
                 assert (page.parent / target).exists(), f"{page.relative_to(ROOT)} links to a missing {target}"
+
+
+def test_the_tracked_tree_stays_under_5_mb():
+    """The device machine gets the working tree plus the carried wheels (taichi alone is 54 MiB) in
+    64 MiB: the tracked files must stay under 5 MB (the brief). Published figures are the usual
+    cause; a superseded evaluation's figures leave the tree (git keeps them)."""
+    if shutil.which("git") is None or not (ROOT / ".git").exists():
+        pytest.skip("not a git checkout")
+    files = subprocess.run(["git", "-C", str(ROOT), "ls-files", "-z"], capture_output=True, check=True).stdout
+    paths = [ROOT / p for p in files.decode().split("\0") if p]
+    total = sum(p.stat().st_size for p in paths if p.is_file())
+    biggest = sorted(paths, key=lambda p: p.stat().st_size if p.is_file() else 0)[-3:]
+    assert total < 5_000_000, f"tracked tree {total / 1e6:.2f} MB; largest: {[str(p.relative_to(ROOT)) for p in biggest]}"
