@@ -222,6 +222,11 @@ def test_plots_write_pngs(tmp_path):
     p = image_grid({"vip": {"0": img, "50": img}, "saliency": {"0": sal}}, tmp_path / "grid.png",
                    title="Figure 7", cell_width=80)
     assert iio.imread(p).shape[:2] == (48 + 2 * (60 + 4) + 4, 120 + 2 * (80 + 4) + 4)
+    # a row label longer than the 120 px margin widens it instead of being cut at the left edge
+    p = image_grid([[img], [img]], tmp_path / "long.png", row_labels=["Ours-TSp saliency", "a much longer row label"],
+                   cell_width=40)
+    a = iio.imread(p)[..., :3]
+    assert a.shape[1] > 120 + 44 + 4 and (a[:, :3] > 250).all()
     p = image_grid([[img, (img * 255).astype(np.uint8)]], tmp_path / "rows.png", cell_width=40)
     assert iio.imread(p).shape[:2] == (30 + 8, 2 * 44 + 4)
 

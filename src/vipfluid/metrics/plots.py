@@ -6,6 +6,7 @@ global figure list or backend; every function writes one PNG of a stated pixel s
 """
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +28,13 @@ def _figure(width_px: int, height_px: int):
     fig = Figure(figsize=(width_px / DPI, height_px / DPI), dpi=DPI)
     FigureCanvasAgg(fig)
     return fig
+
+
+def _text_px(text: str, fontsize: float) -> int:
+    """Width in px of ``text`` as the Agg renderer draws it at ``fontsize`` points (at DPI)."""
+    fig = _figure(10, 10)
+    t = fig.text(0, 0, str(text), fontsize=fontsize)
+    return int(math.ceil(t.get_window_extent(fig.canvas.get_renderer()).width))
 
 
 def _save(fig, out_png) -> Path:
@@ -98,7 +106,8 @@ def image_grid(cells, out_png, row_labels=None, col_labels=None, title: str | No
     (float in [0, 1] or uint8) or (H, W) saliency maps in [0, 1] (inferno, NaN background black);
     all must have the same H x W. Each cell is ``cell_width`` px wide at the images' aspect; the PNG
     is (L + ncols (cell_width + 4) + 4) x (T + nrows (cell_h + 4) + 4) px with L = 120 if there
-    are row labels (else 0) and T = 24 per title and column-label line.
+    are row labels (more where the longest label needs it; else 0) and T = 24 per title and
+    column-label line.
     """
     from matplotlib.patches import Rectangle
     if isinstance(cells, dict):
@@ -117,7 +126,7 @@ def image_grid(cells, out_png, row_labels=None, col_labels=None, title: str | No
         raise ValueError(f"image_grid: images differ in size: {sorted(shapes)}")
     (h, w), gap = shapes.pop(), 4
     cw, ch = int(cell_width), max(1, round(cell_width * h / w))
-    left = 120 if row_labels else 0
+    left = max(120, 12 + max(_text_px(t, 10) for t in row_labels)) if row_labels else 0
     top = 24 * (bool(title) + bool(col_labels))
     W, H = left + ncols * (cw + gap) + gap, top + nrows * (ch + gap) + gap
     fig = _figure(W, H)
