@@ -3,6 +3,7 @@ intervals, the old single-seed layout, the Dask executor against the local one."
 import json
 import math
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -512,3 +513,37 @@ def test_runs_md_says_which_runs_were_paused():
                   "vip": {"run_s": 80.0, "paused_s": 12.4, "host": "h", "code": "abc"}}}
     row = [ln for ln in runs_table([g]).splitlines() if ln.startswith("| single-dam@500")][0]
     assert "| 100 |" in row and "| 80 (+12 paused) |" in row and "| 0.05 |" in row
+
+
+def test_a_published_group_without_the_shift_check_gets_a_reruns_once_its_rows_prove_it_is_the_same_run(quick, tmp_path, capsys):
+    """scripts/eval_backfill_shift.py (groups.backfill_shift): the rerun's check goes into the
+    published group only where every other method the rerun has gives the published Table 1 row."""
+    from vipfluid.config import ConfigError
+    from vipfluid.eval.groups import backfill_shift, group_file
+    cfg, out, _ = quick
+    key = (cfg.scenes[0], cfg.n_stars[0], 0)
+    g = json.loads(group_file(out, *key).read_text())
+    assert g["shift"]
+    pub = tmp_path / "pub" / "groups" / f"{key[0]}@{key[1]}" / f"seed{key[2]}.json"
+    pub.parent.mkdir(parents=True)
+    old = {k: v for k, v in g.items() if k != "shift"}           # published before the check
+    bad = json.loads(json.dumps(old))
+    bad["table1"]["lores"]["psnr_salient"] += 1e-9                # another run: one digit differs
+    pub.write_text(json.dumps(bad))
+    with pytest.raises(ConfigError, match="lores's Table 1 row differs .* 'psnr_salient'"):
+        backfill_shift(out, tmp_path / "pub")
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("backfill", Path(__file__).parents[1] / "scripts" / "eval_backfill_shift.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    assert script.main(["--rerun", str(out), "--into", str(tmp_path / "pub")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: --rerun:") and "\n" not in err
+    assert "shift" not in json.loads(pub.read_text())            # nothing written
+    pub.write_text(json.dumps(old))
+    lines = backfill_shift(out, tmp_path / "pub")
+    filled = json.loads(pub.read_text())
+    assert filled["shift"] == g["shift"] and len(lines) == 1
+    assert filled["shift_source"]["checked_against"] == sorted(m for m in cfg.methods if m != "hires")
+    assert {k: v for k, v in filled.items() if k not in ("shift", "shift_source")} == old
+    assert backfill_shift(out, tmp_path / "pub") == []            # has its check now: left as it is

@@ -166,3 +166,50 @@ def merged_figures(out: Path, tag: str) -> list[Path]:
     """The figures of a scene and n* that came with merged groups, in report.md's order."""
     have = {f.stem.removeprefix(f"{tag}-"): f for f in (out / "figures").glob(f"{tag}-*") if f.suffix in (".png", ".jpg")}
     return [have[k] for k in FIGURES if k in have]
+
+
+def backfill_shift(rerun: Path, published: Path) -> list[str]:
+    """Give the groups of ``published`` made before the shift check (no ``shift``) the check of a
+    rerun of the same group (docs/decisions/eval-shift-floor.md): ``rerun`` is an evaluation of the
+    same configuration and seed that ran HiRes and at least one other method (``vipfluid eval
+    --methods hires,lores``). HiRes's frames are gone from the published group, so the rerun's
+    are used where they are provably the same: every other method the rerun has must give the
+    published Table 1 row to the last digit (its comparison starts from HiRes's checkpoint and is
+    scored against HiRes's reference, so one differing bit in either shows). The rerun's check is
+    written into the published group file with ``shift_source`` (its code, host, and the methods it
+    was checked against). Returns one line per group filled; raises ConfigError (one line) where a
+    group does not match, and fills nothing then."""
+    from ..io.output import write_json_atomic
+    pub = {(g["scene"], int(g["n_star"]), int(g["seed"])): (p, g) for p, g in find_groups(published)}
+    todo = []
+    for p, g in find_groups(rerun):
+        key = (g["scene"], int(g["n_star"]), int(g["seed"]))
+        tag = f"{key[0]}@{key[1]} seed {key[2]}"
+        if key not in pub:
+            raise ConfigError(f"--rerun: {tag} is not a group of {published}")
+        q, h = pub[key]
+        if h.get("shift"):
+            continue                                # has its own check
+        field = _differs(g["identity"], h["identity"])
+        if field:
+            raise ConfigError(f"--rerun: {p} was made with another configuration than {q}: '{field}' differs")
+        if not g.get("shift"):
+            raise ConfigError(f"--rerun: {p} has no shift check (HiRes's frames.npy gone?)")
+        against = sorted(m for m in g["table1"] if m != "hires" and m in h["table1"])
+        if not against:
+            raise ConfigError(f"--rerun: {p} has no method but HiRes that {q} has: rerun one with HiRes "
+                              "(--methods hires,lores)")
+        for m in against:
+            bad = sorted(k for k in set(g["table1"][m]) | set(h["table1"][m]) if g["table1"][m].get(k) != h["table1"][m].get(k))
+            if bad:
+                raise ConfigError(f"--rerun: {tag}: {m}'s Table 1 row differs from the published one in "
+                                  f"'{bad[0]}' ({g['table1'][m].get(bad[0])!r} against {h['table1'][m].get(bad[0])!r}): "
+                                  "the rerun is not the published run")
+        hires = (g.get("runs") or {}).get("hires") or {}
+        todo.append((q, {**h, "shift": g["shift"],
+                         "shift_source": {"code": g.get("code"), "host": hires.get("host"), "cpu": hires.get("cpu"),
+                                          "checked_against": against}}, tag, against))
+    for q, h, _, _ in todo:
+        write_json_atomic(q, h)
+    return [f"{tag}: shift check from the rerun (its {', '.join(a)} row equals the published one)"
+            for _, _, tag, a in todo]
