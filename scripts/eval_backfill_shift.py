@@ -21,9 +21,15 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--rerun", required=True, type=Path, help="the rerun's evaluation directory (vipfluid eval --out)")
     ap.add_argument("--into", required=True, type=Path, help="the published evaluation (groups/SCENE@N/seedS.json)")
+    ap.add_argument("--rel-tol", type=float, default=0.0,
+                    help="accept rows that differ by at most this share of each value (a rerun on another CPU; "
+                         "recorded with the check); default 0: the same bits")
     a = ap.parse_args(argv)
+    if not (0.0 <= a.rel_tol < 0.1):
+        print(f"error: --rel-tol: expected a share in [0, 0.1), got {a.rel_tol}", file=sys.stderr)
+        return 2
     try:
-        lines = backfill_shift(a.rerun, a.into)
+        lines = backfill_shift(a.rerun, a.into, a.rel_tol)
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

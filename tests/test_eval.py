@@ -540,6 +540,11 @@ def test_a_published_group_without_the_shift_check_gets_a_reruns_once_its_rows_p
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: --rerun:") and "\n" not in err
     assert "shift" not in json.loads(pub.read_text())            # nothing written
+    with pytest.raises(ConfigError, match="beyond --rel-tol"):
+        backfill_shift(out, tmp_path / "pub", rel_tol=1e-14)
+    backfill_shift(out, tmp_path / "pub", rel_tol=1e-6)            # another CPU's rerun: within, and recorded
+    near = json.loads(pub.read_text())
+    assert near["shift"] == g["shift"] and 0 < near["shift_source"]["max_rel_diff"] < 1e-6
     pub.write_text(json.dumps(old))
     lines = backfill_shift(out, tmp_path / "pub")
     filled = json.loads(pub.read_text())

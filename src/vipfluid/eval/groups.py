@@ -168,7 +168,7 @@ def merged_figures(out: Path, tag: str) -> list[Path]:
     return [have[k] for k in FIGURES if k in have]
 
 
-def backfill_shift(rerun: Path, published: Path) -> list[str]:
+def backfill_shift(rerun: Path, published: Path, rel_tol: float = 0.0) -> list[str]:
     """Give the groups of ``published`` made before the shift check (no ``shift``) the check of a
     rerun of the same group (docs/decisions/eval-shift-floor.md): ``rerun`` is an evaluation of the
     same configuration and seed that ran HiRes and at least one other method (``vipfluid eval
@@ -177,8 +177,11 @@ def backfill_shift(rerun: Path, published: Path) -> list[str]:
     published Table 1 row to the last digit (its comparison starts from HiRes's checkpoint and is
     scored against HiRes's reference, so one differing bit in either shows). The rerun's check is
     written into the published group file with ``shift_source`` (its code, host, and the methods it
-    was checked against). Returns one line per group filled; raises ConfigError (one line) where a
-    group does not match, and fills nothing then."""
+    was checked against). ``rel_tol`` > 0 accepts a rerun whose rows differ by at most that share of
+    each value (a rerun on another CPU need not give the same bits: vector width, thread timing);
+    the largest relative difference is then recorded with the check (``max_rel_diff``). Returns one
+    line per group filled; raises ConfigError (one line) where a group does not match, and fills
+    nothing then."""
     from ..io.output import write_json_atomic
     pub = {(g["scene"], int(g["n_star"]), int(g["seed"])): (p, g) for p, g in find_groups(published)}
     todo = []
@@ -199,17 +202,32 @@ def backfill_shift(rerun: Path, published: Path) -> list[str]:
         if not against:
             raise ConfigError(f"--rerun: {p} has no method but HiRes that {q} has: rerun one with HiRes "
                               "(--methods hires,lores)")
+        worst = 0.0
         for m in against:
-            bad = sorted(k for k in set(g["table1"][m]) | set(h["table1"][m]) if g["table1"][m].get(k) != h["table1"][m].get(k))
+            a, b = g["table1"][m], h["table1"][m]
+            bad = []
+            for k in sorted(set(a) | set(b)):
+                x, y = a.get(k), b.get(k)
+                if x == y:
+                    continue
+                if isinstance(x, float) and isinstance(y, float) and rel_tol > 0:
+                    rel = abs(x - y) / max(abs(y), 1e-12)
+                    worst = max(worst, rel)
+                    if rel <= rel_tol:
+                        continue
+                bad.append(k)
             if bad:
                 raise ConfigError(f"--rerun: {tag}: {m}'s Table 1 row differs from the published one in "
-                                  f"'{bad[0]}' ({g['table1'][m].get(bad[0])!r} against {h['table1'][m].get(bad[0])!r}): "
-                                  "the rerun is not the published run")
+                                  f"'{bad[0]}' ({a.get(bad[0])!r} against {b.get(bad[0])!r}"
+                                  + (f", beyond --rel-tol {rel_tol:g}" if rel_tol > 0 else "")
+                                  + "): the rerun is not the published run")
         hires = (g.get("runs") or {}).get("hires") or {}
         todo.append((q, {**h, "shift": g["shift"],
                          "shift_source": {"code": g.get("code"), "host": hires.get("host"), "cpu": hires.get("cpu"),
-                                          "checked_against": against}}, tag, against))
-    for q, h, _, _ in todo:
+                                          "checked_against": against, "rel_tol": rel_tol,
+                                          "max_rel_diff": worst}}, tag, against, worst))
+    for q, h, *_ in todo:
         write_json_atomic(q, h)
-    return [f"{tag}: shift check from the rerun (its {', '.join(a)} row equals the published one)"
-            for _, _, tag, a in todo]
+    return [f"{tag}: shift check from the rerun (its {', '.join(a)} row "
+            + (f"within {w:.2g} of the published one, relative)" if w else "equals the published one)")
+            for _, _, tag, a, w in todo]
