@@ -100,9 +100,10 @@ def cpu_detail(cpuinfo: str = "/proc/cpuinfo", cache: str = "/sys/devices/system
                     break                                   # the first processor's block
                 k, _, v = line.partition(":")
                 fields[k.strip()] = v.strip()
-        ids = [f"{k} {fields[k]}" for k in ("cpu family", "model", "stepping") if fields.get(k)]
+        ids = [f"{name} {fields[k]}" for k, name in (("cpu family", "family"), ("model", "model"),
+                                                       ("stepping", "stepping")) if fields.get(k)]
         if ids:
-            parts.append(" ".join(ids).replace("cpu family", "family"))
+            parts.append(" ".join(ids))
     except OSError:
         pass
     caches = []

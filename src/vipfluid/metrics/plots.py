@@ -126,7 +126,8 @@ def image_grid(cells, out_png, row_labels=None, col_labels=None, title: str | No
         raise ValueError(f"image_grid: images differ in size: {sorted(shapes)}")
     (h, w), gap = shapes.pop(), 4
     cw, ch = int(cell_width), max(1, round(cell_width * h / w))
-    left = max(120, 12 + max(_text_px(t, 10) for t in row_labels)) if row_labels else 0
+    label_pt = 10                                   # the row and column labels' size; the margin fits it
+    left = max(120, 12 + max(_text_px(t, label_pt) for t in row_labels)) if row_labels else 0
     top = 24 * (bool(title) + bool(col_labels))
     W, H = left + ncols * (cw + gap) + gap, top + nrows * (ch + gap) + gap
     fig = _figure(W, H)
@@ -144,11 +145,11 @@ def image_grid(cells, out_png, row_labels=None, col_labels=None, title: str | No
             else:
                 ax.imshow(_rgb(img), interpolation="antialiased", aspect="auto")
         if row_labels:
-            fig.text((left - 6) / W, (y0 + ch / 2) / H, row_labels[i], ha="right", va="center", fontsize=10)
+            fig.text((left - 6) / W, (y0 + ch / 2) / H, row_labels[i], ha="right", va="center", fontsize=label_pt)
     if col_labels:
         for j, label in enumerate(col_labels[:ncols]):
             fig.text((left + gap + j * (cw + gap) + cw / 2) / W, (H - top + 6) / H, label,
-                     ha="center", va="bottom", fontsize=10)
+                     ha="center", va="bottom", fontsize=label_pt)
     if title:
         fig.text(0.5, (H - 6) / H, title, ha="center", va="top", fontsize=11)
     return _save(fig, out_png)
