@@ -7,11 +7,13 @@ DEMO_OUT ?= runs/demo
 
 .PHONY: demo test test-slow test-all bench clean venv
 
+# --no-compile: Python compiles a module on its first import instead of pip compiling all of them
+# (taichi's, scipy's, matplotlib's: about 25 s of a fresh clone's setup on 2 cores)
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "Python >= 3.11 is required, found " + sys.version.split()[0]'
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test]'
+	$(BIN)/python -m pip install --quiet --no-compile -e '.[test]'
 	@touch $(STAMP)
 
 venv: $(STAMP)

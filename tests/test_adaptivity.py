@@ -8,9 +8,13 @@ import taichi as ti
 from vipfluid.adaptivity import Adaptivity, AdaptivityConfig
 from vipfluid.solver.particles import LevelTable, Particles
 
+from conftest import fresh_taichi
+
 FRESH_RUNTIME_PER_TEST = True   # a fresh Taichi runtime per test: kernels from the offline cache (conftest)
 
 R_STAR = 0.01
+DOMAIN = ((0.0, 0.0, 0.0), (1.5, 1.5, 1.5))   # holds every test's particles (0.3-1.0)
+SMALL_CAPACITY = 512    # particle slots of every test that does not choose its own (8 x the 64 parents of the largest)
 EPS32 = float(np.finfo(np.float32).eps)
 
 
@@ -19,10 +23,16 @@ def _table(n_levels=4):
 
 
 def _setup(x, v, level, capacity=None, n_levels=4, **cfg):
+    """Particles and Alg. 1-2's Adaptivity, first in a fresh Taichi runtime and of one capacity
+    (unless a test needs its own) over one box: the same fields with the same ids and shapes as
+    every other test's, so Taichi's offline cache serves their kernels (docs/decisions/test-suite-time.md).
+    Objects of an earlier call are gone once it returns."""
+    fresh_taichi()
     t = _table(n_levels)
-    p = Particles(capacity or max(8 * len(x), 8))
+    p = Particles(capacity or max(8 * len(x), SMALL_CAPACITY))
     p.set(np.asarray(x, float), np.asarray(v, float), level, t)
-    return p, t, Adaptivity(p, t, AdaptivityConfig.paper(**cfg))   # Alg. 1-2 mechanics as printed
+    # Alg. 1-2 mechanics as printed; the merge grid over a fixed box, as a Simulation gives it its domain
+    return p, t, Adaptivity(p, t, AdaptivityConfig.paper(**cfg), domain=DOMAIN)
 
 
 def _parents(rng, count, spacing=0.2):
@@ -332,11 +342,13 @@ def test_frames_conserve_mass_and_momentum_and_keep_ids_unique():
 
 @pytest.mark.slow   # not one of the physics checks the brief names (docs/decisions/test-suite-time.md)
 def test_off_switches_and_target_as_field():
+    def target_field(p):         # made after _setup, whose fresh runtime would drop an earlier one
+        tf = ti.field(ti.i32, p.capacity)
+        tf.from_numpy(np.array([0, 3] + [0] * (p.capacity - 2), np.int32))
+        return tf
     p, t, ad = _setup([[0.5, 0.5, 0.5], [0.52, 0.5, 0.5]], np.zeros((2, 3)), [2, 2], split=False, merge=False)
-    tf = ti.field(ti.i32, p.capacity)
-    tf.from_numpy(np.array([0, 3] + [0] * (p.capacity - 2), np.int32))
-    s = ad.update(tf, p.n)
+    s = ad.update(target_field(p), p.n)
     assert p.n == 2 and s["splits"] == 0 and s["merges"] == 0
     p, t, ad = _setup([[0.5, 0.5, 0.5]], np.zeros((1, 3)), [2])
-    s = ad.update(tf, p.n)
+    s = ad.update(target_field(p), p.n)
     assert p.n == 4 and s["splits"] == 1

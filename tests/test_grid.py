@@ -1,4 +1,6 @@
 """The grid neighbour search equals brute force; the counting sort is a stable permutation."""
+import os
+
 import numpy as np
 import pytest
 import taichi as ti
@@ -39,6 +41,31 @@ def test_neighbours_equal_brute_force(mixed, rng):
     for i in range(n):
         assert got[inv[i]] == ref[i], i
     assert mx == max(len(r) for r in ref)
+
+
+def test_rows_unrolled_or_looped_give_the_same_lists_in_the_same_order(rng, monkeypatch):
+    """for_all_in_reach walks a query's cell rows unrolled (users' runs) or as a runtime loop
+    (VIPFLUID_FAST_COMPILE, this suite: shorter kernels to compile): the same slots in the same
+    order, so every list, and every bit computed from the lists, is the same. Includes a crowded
+    corner and particles above the domain (clamped into the guard cells, the whole cube scanned)."""
+    from vipfluid.solver import grid
+    fast = os.environ.get("VIPFLUID_FAST_COMPILE", "") not in ("", "0")
+    assert grid.UNROLL_ROWS is not fast
+    n = 1500
+    lo, hi = np.zeros(3), np.array([1.0, 0.6, 0.8])
+    x = rng.uniform(lo, hi, (n, 3))
+    x[:50] = np.clip(x[:50], lo, lo + 0.01)
+    x[50:80, 1] = hi[1] + 0.03
+    h = 0.06 * 2.0 ** (rng.integers(0, 4, n) / 3.0)
+    lists = {}
+    for unrolled in (True, False):
+        monkeypatch.setattr(grid, "UNROLL_ROWS", unrolled)
+        *_, g = _run(x, h, lo, hi)          # a new grid: its kernels compile with this setting
+        nn, nb = g.n_nbr.to_numpy()[:n], g.nbr.to_numpy()[:n]
+        lists[unrolled] = (nn, [nb[i, :nn[i]].tolist() for i in range(n)])
+    np.testing.assert_array_equal(lists[True][0], lists[False][0])
+    assert lists[True][1] == lists[False][1]
+    assert lists[True][0].mean() > 10          # lists of tens of neighbours, not empty ones
 
 
 @pytest.mark.parametrize("layout", ["sparse", "clustered", "none"])
@@ -156,3 +183,22 @@ def test_per_level_lists_equal_brute_force(levels, rng):
     for i in range(n):
         assert set(nb[i, :nn[i]].tolist()) == (ref[i] if act[i] else set()), i
     assert mx == max(len(ref[i]) for i in range(n) if act[i])
+
+
+@pytest.mark.slow
+def test_rows_unrolled_or_looped_give_a_vip_run_the_same_bits(monkeypatch):
+    """The whole pipeline (per-level lists, the merge search, the saliency's temporal walk) on
+    either walk: 10 frames of vip, the same positions and velocities bit for bit."""
+    from conftest import fresh_taichi
+    from vipfluid import Simulation
+    from vipfluid.solver import grid
+    out = {}
+    for unrolled in (True, False):
+        fresh_taichi()
+        monkeypatch.setattr(grid, "UNROLL_ROWS", unrolled)      # after init, which sets it
+        sim = Simulation("single-dam", n_star=250, method="vip")
+        for _ in range(10):
+            sim.step()
+        out[unrolled] = sim.state()
+    for k in ("x", "v", "level"):
+        np.testing.assert_array_equal(out[True][k], out[False][k])

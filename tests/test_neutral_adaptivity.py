@@ -76,6 +76,9 @@ def _interface_lattice(la, lb, half=0.22):
     return t, np.concatenate(xs) + 0.5, np.concatenate(lv)
 
 
+LATTICE_CAPACITY = 10700    # the largest lattice, two halves at level 0, is 10648 particles
+
+
 def _lattice_density(la, lb):
     """ρ/ρ0 - 1 from the solver's own density pass, for the particles within 2 h_max of the
     interface and 1.5 h_max of the lattice's centre line (its interior)."""
@@ -83,7 +86,8 @@ def _lattice_density(la, lb):
     from vipfluid.solver.boundary import Boundary
     from vipfluid.solver.pbf import PBFSolver
     t, x, lv = _interface_lattice(la, lb)
-    p = Particles(len(x) + 16)
+    fresh_taichi()          # first in its runtime and of one capacity: kernels from the offline cache
+    p = Particles(LATTICE_CAPACITY)
     p.set(x, np.zeros_like(x), lv, t)
     sv = PBFSolver(p, Boundary((0, 0, 0), (1, 1, 1), [], []), t, SolverConfig(max_neighbors=256))
     sv.set_level_range(int(lv.min()), int(lv.max()))

@@ -22,9 +22,11 @@ def init(arch: str = "cpu", *, threads: int | None = None, debug: bool = False, 
     """Initialise Taichi on ``arch`` (cpu|cuda|vulkan|auto) once; return the arch actually used.
 
     ``threads`` caps CPU threads (default: ``VIPFLUID_THREADS`` or all cores).
-    ``VIPFLUID_FAST_COMPILE=1`` turns off Taichi's advanced IR optimisation: kernels compile
-    about a third faster and compute the same values (the test suite sets it; measured in
-    docs/decisions/test-suite-time.md).
+    ``VIPFLUID_FAST_COMPILE=1`` turns off Taichi's advanced IR optimisation and walks the
+    neighbour cells' rows in a runtime loop instead of unrolled (``solver.grid.UNROLL_ROWS``):
+    kernels compile about half as long. The rows change no bit; the IR optimisation changes
+    float rounding (other bits, the same flow). The test suite sets it; measured in
+    docs/decisions/test-suite-time.md.
     ``auto`` tries CUDA, then Vulkan, then falls back to CPU.
     ``quiet`` (the default) sets Taichi's log level to ERROR and drops its "Starting on arch" line.
     """
@@ -42,7 +44,10 @@ def init(arch: str = "cpu", *, threads: int | None = None, debug: bool = False, 
                   offline_cache_max_size_of_files=cache_limit_bytes())
     if threads:
         kwargs["cpu_max_num_threads"] = int(threads)
-    if os.environ.get("VIPFLUID_FAST_COMPILE", "") not in ("", "0"):
+    from vipfluid.solver import grid
+    fast = os.environ.get("VIPFLUID_FAST_COMPILE", "") not in ("", "0")
+    grid.UNROLL_ROWS = not fast
+    if fast:
         kwargs["advanced_optimization"] = False
         _short_debug_info()
         _cached_kernel_source()

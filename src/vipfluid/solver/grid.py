@@ -34,6 +34,13 @@ def query_cell(p, ox: ti.f32, oy: ti.f32, oz: ti.f32, inv: ti.f32, R: ti.templat
     return fx, fy, fz, ix, iy, iz
 
 
+# for_all_in_reach's ``unroll``: the rows as a compile-time loop where the caller asks for it. False
+# (set by backend.init under VIPFLUID_FAST_COMPILE, the test suite) makes every walk the runtime
+# loop: the same cells in the same order, so the same bits (tests/test_grid.py), for a kernel a
+# quarter the length (the suite's compile time; docs/decisions/test-suite-time.md).
+UNROLL_ROWS = True
+
+
 @ti.func
 def row_gap2(fy: ti.f32, fz: ti.f32, iy: ti.i32, iz: ti.i32, dy: ti.template(), dz: ti.template(), cs: ti.f32):
     """Squared distance (m^2) in y and z from a query point to the cell row (iy+dy, iz+dz): a
@@ -74,7 +81,8 @@ def for_all_in_reach(p, reach, start: ti.template(), cg: ti.template(), R: ti.te
     reach are skipped; the task makes its own distance test. A point outside the grid (its cell
     clamped into the guard cells, where the sort clamps particles too) scans the whole (2R+1)^3
     cube. ``unroll``: the rows as a compile-time loop (R = reach cells) or a runtime one (the
-    wide support's guard cells, few particles: unrolled, 49 rows only lengthen the compile).
+    wide support's guard cells, few particles: unrolled, 49 rows only lengthen the compile), and
+    only where ``UNROLL_ROWS`` is on (above).
     ``data``: a tuple of fields the task reads (kernel arguments it cannot capture)."""
     cs = 1.0 / cg.inv
     fx, fy, fz, ix, iy, iz = query_cell(p, cg.ox, cg.oy, cg.oz, cg.inv, R, cg.nx, cg.ny, cg.nz)
@@ -86,7 +94,7 @@ def for_all_in_reach(p, reach, start: ti.template(), cg: ti.template(), R: ti.te
         r2 = 3.0e38
         xlo = ix - R
         xhi = ix + R
-    if ti.static(unroll):
+    if ti.static(unroll and UNROLL_ROWS):
         for dz, dy in ti.static(ti.ndrange((-R, R + 1), (-R, R + 1))):
             if row_gap2(fy, fz, iy, iz, dy, dz, cs) < r2:
                 row = cg.base + ((iz + dz) * cg.ny + (iy + dy)) * cg.nx
