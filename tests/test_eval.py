@@ -3,6 +3,7 @@ intervals, the old single-seed layout, the Dask executor against the local one."
 import json
 import math
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -491,13 +492,37 @@ def test_a_pause_file_holds_a_run_between_frames_and_its_wait_is_in_no_timing(qu
     pause = tmp_path / "PAUSE"
     pause.touch()
     monkeypatch.setenv(job.PAUSE_ENV, str(pause))
-    threading.Timer(2.0, pause.unlink).start()
+    # remove the file 2 s after the job starts to wait on it, however long its set-up (compiling)
+    # takes: a spy that hands every call to the real hold
+    real_hold, holding, resumed = job.hold_while_paused, threading.Event(), []
+
+    def spy(pause_file, *a, **kw):
+        if pause_file is not None and pause_file.exists():
+            holding.set()
+        waited = real_hold(pause_file, *a, **kw)
+        if waited:
+            resumed.append(time.perf_counter())
+        return waited
+
+    def release():
+        holding.wait(600)
+        time.sleep(2.0)
+        pause.unlink()
+
+    monkeypatch.setattr(job, "hold_while_paused", spy)
+    threading.Thread(target=release, daemon=True).start()
     spec = json.loads((d / "spec.json").read_text())
     spec["dir"] = str(tmp_path / "lores")
     job.run(spec)
+    end = time.perf_counter()
     r = json.loads((tmp_path / "lores" / "result.json").read_text())
     assert 1.9 <= r["paused_s"] < 10.0 and r["paused_before_frames"] == [1]
-    assert max(row["wall_ms"] for row in r["rows"]) < 1900.0
+    # the wait is in no frame: every frame ran after the wait ended (before frame 1), so their
+    # own times fit in what was left of the call (a frame holding the 2 s wait would not), and
+    # so does run_s
+    assert len(resumed) == 1
+    assert sum(row["wall_ms"] for row in r["rows"]) / 1000.0 <= end - resumed[0]
+    assert r["run_s"] <= end - resumed[0]
 
     def untimed(rows):
         timed = {"wall_ms", "adapt_ms"} | ({"clock_ms", "tau"} if rows[0]["clock"] == "wall" else set())
