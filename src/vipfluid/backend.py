@@ -24,7 +24,7 @@ def init(arch: str = "cpu", *, threads: int | None = None, debug: bool = False, 
     ``threads`` caps CPU threads (default: ``VIPFLUID_THREADS`` or all cores).
     ``VIPFLUID_FAST_COMPILE=1`` turns off Taichi's advanced IR optimisation and walks the
     neighbour cells' rows in a runtime loop instead of unrolled (``solver.grid.UNROLL_ROWS``):
-    kernels compile about half as long. The rows change no bit; the IR optimisation changes
+    kernels compile faster. The rows change no bit; the IR optimisation changes
     float rounding (other bits, the same flow). The test suite sets it; measured in
     docs/decisions/test-suite-time.md.
     ``auto`` tries CUDA, then Vulkan, then falls back to CPU.

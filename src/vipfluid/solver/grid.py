@@ -36,8 +36,8 @@ def query_cell(p, ox: ti.f32, oy: ti.f32, oz: ti.f32, inv: ti.f32, R: ti.templat
 
 # for_all_in_reach's ``unroll``: the rows as a compile-time loop where the caller asks for it. False
 # (set by backend.init under VIPFLUID_FAST_COMPILE, the test suite) makes every walk the runtime
-# loop: the same cells in the same order, so the same bits (tests/test_grid.py), for a kernel a
-# quarter the length (the suite's compile time; docs/decisions/test-suite-time.md).
+# loop: the same cells in the same order, so the same bits (tests/test_grid.py), for shorter
+# kernels to compile (the suite's time; docs/decisions/test-suite-time.md).
 UNROLL_ROWS = True
 
 
