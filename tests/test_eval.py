@@ -449,10 +449,10 @@ def test_further_checks_read_the_fovea_against_fovfluids_interval_and_the_energy
     t2[1].update(ke_ratio=None)                                      # a seed without the energy: no value
     assert {c["metric"]: c["verdict"] for c in further_checks(t1, t2)}["ke"] == "–"
     # ... unless some seeds recorded it: the check reads those, and says which
-    from vipfluid.eval.report import ke_over_recorded
-    rec = ke_over_recorded({0: {"ke_ratio": None}, 1: {"ke_ratio": 0.92}, 2: {"ke_ratio": 0.96}})
+    from vipfluid.eval.report import over_recorded
+    rec = over_recorded({0: {"ke_ratio": None}, 1: {"ke_ratio": 0.92}, 2: {"ke_ratio": 0.96}}, "ke_ratio")
     assert rec["ke_ratio_recorded_seeds"] == [1, 2] and rec["ke_ratio_recorded"] == pytest.approx(0.94)
-    assert ke_over_recorded({0: {"ke_ratio": None}}) == {}
+    assert over_recorded({0: {"ke_ratio": None}}, "ke_ratio") == {}
     t2[1].update(rec)
     assert {c["metric"]: c["verdict"] for c in further_checks(t1, t2)}["ke"] == "tie"   # 0.94 ± 0.25
     assert "seed(s) 1, 2, the others did not record it" in comparison_markdown(t1, t2)
@@ -461,6 +461,52 @@ def test_further_checks_read_the_fovea_against_fovfluids_interval_and_the_energy
     assert "## Further checks" in md
     assert "| Ours's PSNR@fovea within FovFluid's interval or above | fails (24.90±0.20 vs 26.00±1.00) |" in md
     assert "At n* = 16k: 1 checks hold, 3 fail, 0 tie." in md
+
+
+def test_a_wall_clock_speed_up_is_a_ratio_within_one_machine():
+    """report.machines: runs on two boots (or CPUs) of a VM are two machines; their
+    wall-clock speed-up is left out, and paper.md's claim reads the seeds on one machine."""
+    from vipfluid.eval.paper import claims, claims_markdown
+    from vipfluid.eval.report import machines, over_recorded
+    a = {"host": "vm", "cpu": "AMD EPYC (family 25 model 1)", "boot_id": "b1"}
+    assert machines([a, dict(a)]) == 1
+    assert machines([a, {**a, "boot_id": "b2"}]) == 2                      # another boot
+    assert machines([a, {**a, "cpu": "AMD EPYC (family 26 model 2)"}]) == 2
+    old = {"host": "vm", "cpu": "AMD EPYC"}                                # made before boot ids
+    assert machines([old, dict(old)]) == 1 and machines([old, a]) == 2
+    seeds = {0: {"speedup_wall": None}, 1: {"speedup_wall": 1.30}, 2: {"speedup_wall": 1.34}}
+    t2 = [{"scene": "faucet", "n_star": 32000, "method": "vip", "speedup_wall": None, "speedup_model": 1.3,
+           **over_recorded(seeds, "speedup_wall")}]
+    c = next(c for c in claims([], t2) if c["metric"] == "speedup_wall")
+    assert c["seeds"] == [1, 2] and c["verdict"] == "holds"
+    assert "seed(s) 1, 2, the others' runs were on more than one machine" in "\n".join(claims_markdown([], t2))
+    t2 = [{"scene": "faucet", "n_star": 32000, "method": "vip", "speedup_wall": None, "speedup_model": 1.3}]
+    text = "\n".join(claims_markdown([], t2))
+    assert "– (no seed's runs were on one machine)" in text
+    assert "At n* = 32k: 1 claims hold, 0 fail, 0 tie; 1 without a value (–), not counted." in text
+
+
+def test_runs_of_one_seed_on_two_machines_get_no_wall_clock_speed_up(quick, tmp_path):
+    """An evaluation resumed on another machine (or after a reboot): the seed's wall-clock
+    speed-ups are left out of Table 2 and said to be, its model clock kept; the group file keeps
+    each run's boot id."""
+    import shutil
+
+    from vipfluid.eval.groups import group_file
+    from vipfluid.eval.report import aggregate
+    cfg, out, _ = quick
+    two = tmp_path / "two"
+    shutil.copytree(out, two)
+    res = job_dir(two, cfg.scenes[0], cfg.n_stars[0], 0, "hires") / "result.json"
+    r = json.loads(res.read_text())
+    assert r["boot_id"]                                    # recorded (Linux)
+    res.write_text(json.dumps({**r, "boot_id": "another-boot"}))
+    aggregate(cfg, two)
+    t2 = {r["method"]: r for r in json.loads((two / "table2.json").read_text())["rows"]}
+    assert all(r["speedup_wall"] is None and (r["speedup_model"] is None) == (m == "hires") for m, r in t2.items())
+    assert "No wall-clock speed-up for single-dam@" in (two / "table2.md").read_text()
+    g = json.loads(group_file(two, cfg.scenes[0], cfg.n_stars[0], 0).read_text())
+    assert g["runs"]["hires"]["boot_id"] == "another-boot" and g["runs"]["lores"]["boot_id"] == r["boot_id"]
 
 
 def test_merged_figures_keep_the_first_sources_figure_whatever_its_suffix(tmp_path):
@@ -537,7 +583,10 @@ def test_runs_md_says_which_runs_were_paused():
          "runs": {"hires": {"run_s": 100.0, "host": "h", "code": "abc"},
                   "vip": {"run_s": 80.0, "paused_s": 12.4, "host": "h", "code": "abc"}}}
     row = [ln for ln in runs_table([g]).splitlines() if ln.startswith("| single-dam@500")][0]
-    assert "| 100 |" in row and "| 80 (+12 paused) |" in row and "| 0.05 |" in row
+    assert "| 100 |" in row and "| 80 (+12 paused) |" in row and "| 0.05 | h |" in row
+    g["runs"]["vip"]["boot_id"] = "another"                      # resumed after a reboot
+    row = [ln for ln in runs_table([g]).splitlines() if ln.startswith("| single-dam@500")][0]
+    assert "| h (2 machines) |" in row
 
 
 def test_a_published_group_without_the_shift_check_gets_a_reruns_once_its_rows_prove_it_is_the_same_run(quick, tmp_path, capsys):

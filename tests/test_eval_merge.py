@@ -2,6 +2,7 @@
 the (scene, n*, seed) groups, merged through the small group files that scripts/publish_eval.py
 commits (eval/groups.py). A module of its own so pytest-xdist runs it beside test_eval.py."""
 import json
+import shutil
 
 import pytest
 
@@ -82,6 +83,20 @@ def test_merged_groups_join_the_tables_and_are_not_run_again(tmp_path, capsys):
         publish(["--src", str(c), "--dst", str(pub), "--previous", str(tmp_path / "none")])
     assert e.value.code == 2 and "--previous:" in capsys.readouterr().err
     assert (pub / "runs.md").read_text() == before
+    # a merged group whose runs were on two machines (another boot id): no wall-clock speed-up
+    # for its seed, so none over the seeds; the model clock's stays (docs/decisions/eval-one-machine.md)
+    two = tmp_path / "two"
+    shutil.copytree(pub, two)
+    p = two / "groups" / "single-dam@200" / "seed1.json"
+    g = json.loads(p.read_text())
+    g["runs"]["lores"]["boot_id"] = "another-boot"
+    p.write_text(json.dumps(g))
+    run_eval(eval_config("quick", seeds=[0, 1], **KW), tmp_path / "g", progress=False, report_only=True, merge=[two])
+    t2 = _rows(tmp_path / "g", "table2")
+    assert t2["lores"]["speedup_wall"] is None and t2["lores"]["speedup_model"] == _rows(c, "table2")["lores"]["speedup_model"]
+    assert "No wall-clock speed-up for single-dam@200 seed 1" in (tmp_path / "g" / "table2.md").read_text()
+    assert "(2 machines)" in publish_runs_md(two)
+
 
 
 def test_merge_refuses_another_configuration_and_broken_files(tmp_path):
@@ -128,3 +143,9 @@ def test_a_group_is_reported_as_soon_as_it_finishes(tmp_path, monkeypatch):
     assert _rows(out, "table1")["lores"]["seeds"] == [0]
     assert "single-dam@200 seed 1" in (out / "report.md").read_text()
     assert publish(["--src", str(out), "--dst", str(tmp_path / "pub")]) == 0
+
+
+def publish_runs_md(pub):
+    from vipfluid.eval.groups import find_groups
+    from vipfluid.eval.publish import runs_table
+    return runs_table([g for _, g in find_groups(pub)])

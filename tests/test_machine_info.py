@@ -1,5 +1,5 @@
 """What a manifest and an evaluation run say of the machine (io/output.py)."""
-from vipfluid.io.output import cpu_detail, machine_info
+from vipfluid.io.output import boot_id, cpu_detail, machine_info
 
 
 def test_cpu_detail_names_the_generation_and_caches_that_a_vms_model_name_leaves_out(tmp_path):
@@ -15,3 +15,11 @@ def test_cpu_detail_names_the_generation_and_caches_that_a_vms_model_name_leaves
         "family 26 model 2 stepping 1; L1d 48K L1i 32K L2 1024K L3 32768K"
     assert cpu_detail(tmp_path / "none", tmp_path / "none") is None
     assert machine_info().get("cpu_detail") == cpu_detail()
+
+
+def test_boot_id_tells_one_boot_of_a_vm_from_another(tmp_path):
+    """eval/report.py: machines() reads it; a host name and CPU model do not tell two VMs apart."""
+    (tmp_path / "boot_id").write_text("e295df1a-3a8d-4fd0-8414-d152e96a79ea\n")
+    assert boot_id(tmp_path / "boot_id") == "e295df1a-3a8d-4fd0-8414-d152e96a79ea"
+    assert boot_id(tmp_path / "none") is None
+    assert machine_info().get("boot_id") == boot_id()

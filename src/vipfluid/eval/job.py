@@ -187,7 +187,7 @@ def run(spec: dict) -> dict:
         cpu = f"{cpu or '?'} ({info['cpu_detail']})"
     result = {"scene": scene, "n_star": n_star, "seed": seed, "method": method, "rows": rows, "ssim_per_frame": ssims,
               "run_s": run_s, "paused_s": paused_s, "paused_before_frames": paused_at,
-              "arch": sim.arch, "host": info["hostname"], "cpu": cpu, "code": info.get("git_commit"),
+              "arch": sim.arch, "host": info["hostname"], "cpu": cpu, "boot_id": info.get("boot_id"), "code": info.get("git_commit"),
               "temporal": sim.temporal_cfg.model_dump(mode="json"), "config": sim.describe()}
     del sim
     result.update(compare(spec, cfg, is_ref))

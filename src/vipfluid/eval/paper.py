@@ -188,9 +188,13 @@ def claims(t1: list[dict], t2: list[dict]) -> list[dict]:
                             "verdict": pair_verdict(_triple(r1[a], key), _triple(r1[b], key), up)})
         for key, m in CLAIMS_T2:
             if m in r2:
+                a, seeds = _triple(r2[m], key), None
+                if _num(a[0]) is None and _num(r2[m].get(f"{key}_recorded")) is not None:
+                    # some seeds' runs were on more than one machine (report.machines): the others
+                    a, seeds = _triple(r2[m], f"{key}_recorded"), r2[m].get(f"{key}_recorded_seeds")
                 out.append({"scene": scene, "n_star": n, "table": 2, "metric": key, "a": m, "b": "hires",
-                            "a_value": _triple(r2[m], key), "b_value": 1.0,
-                            "verdict": pair_verdict(_triple(r2[m], key), 1.0)})
+                            "a_value": a, "b_value": 1.0, "verdict": pair_verdict(a, 1.0),
+                            **({"seeds": seeds} if seeds else {})})
         if "vip-tsp" in r2:
             t = r2["vip-tsp"]
             out.append({"scene": scene, "n_star": n, "table": 2, "metric": "tsp", "a": "vip-tsp", "b": "vip",
@@ -237,12 +241,19 @@ def claims_markdown(t1: list[dict], t2: list[dict]) -> list[str]:
                 cell = f"{c['verdict']} ({_ours(c['a_value'], c['metric'])} vs {_ours(c['b_value'], c['metric'])})"
             else:
                 label = f"{CLAIM_LABELS[c['metric']]}: {display_name(c['a'])} faster than HiRes"
-                cell = f"{c['verdict']} ({_ours(c['a_value'], 'speedup')})"
+                cell = f"{c['verdict']} ({_ours(c['a_value'], 'speedup')}"
+                if c.get("seeds"):
+                    cell += f"; seed(s) {', '.join(map(str, c['seeds']))}, the others' runs were on more than one machine"
+                cell += ")"
+                if c["verdict"] == "–" and c["metric"] == "speedup_wall":
+                    cell = "– (no seed's runs were on one machine)"
             rows.setdefault(label, {})[c["scene"]] = cell
         for label, cells in rows.items():
             lines.append(f"| {label} | " + " | ".join(cells.get(s, "–") for s in scenes) + " |")
         k = _count(cs, n)
-        lines += ["", f"At n* = {_nstar(n)}: {k['holds']} claims hold, {k['fails']} fail, {k['tie']} tie.", ""]
+        none = sum(c["verdict"] == "–" for c in cs if c["n_star"] == n and c["metric"] != "tsp")
+        lines += ["", f"At n* = {_nstar(n)}: {k['holds']} claims hold, {k['fails']} fail, {k['tie']} tie"
+                  + (f"; {none} without a value (–), not counted." if none else "."), ""]
     counts = _count(cs)
     lines += [f"Over all scenes and n*: {counts['holds']} claims hold, {counts['fails']} fail, {counts['tie']} tie.", ""]
     return lines

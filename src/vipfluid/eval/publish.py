@@ -61,13 +61,15 @@ def _same_group(path: Path, g: dict) -> bool:
 def runs_table(groups: list[dict]) -> str:
     """Markdown: run_s of every finished run, by (scene, n*, seed), methods in the paper's order,
     from the group files (merged groups included)."""
+    from .report import machines
     methods = ("hires", "lores", "fovfluid", "vip", "vip-tsp")
     lines = ["# The runs behind the tables", "",
              "Machine time of each run (`run_s`: the 200 frames from the initial state, rendering and "
              "per-frame SSIM included; the 5 compared frames after the checkpoint not; '+P paused': P s held between two frames by `OUT/PAUSE`, not in run_s nor in any frame's time), its host and CPU, from "
              "each group file (groups/SCENE@N/seedS.json); code: the commits its runs ran at ('?': a run "
-             "made before runs recorded it; each run's `compare_version` in the group file says which comparison Table 1 took, eval/job.py). A (scene, n*, seed) is one machine: "
-             "its wall-clock speed-ups are ratios within it.", "",
+             "made before runs recorded it; each run's `compare_version` in the group file says which comparison Table 1 took, eval/job.py). "
+             "A wall-clock speed-up is a ratio within one machine: a (scene, n*, seed) whose runs were on more than "
+             "one ('N machines': another boot id or CPU, eval/report.py `machines`) has none.", "",
              "| scene@n* | seed | " + " | ".join(methods) + " | sum (h) | host | CPU | code |",
              "|---|---:|" + "---:|" * len(methods) + "---:|---|---|---|"]
     total = 0.0
@@ -76,10 +78,12 @@ def runs_table(groups: list[dict]) -> str:
         s = sum(r.get("run_s") or 0.0 for r in runs.values())
         total += s
         hosts = sorted({r["host"] for r in runs.values() if r.get("host")})
+        apart = machines(runs.values())
+        host = (", ".join(hosts) or "?") + (f" ({apart} machines)" if apart > 1 else "")
         cpus = sorted({r["cpu"] for r in runs.values() if r.get("cpu")})
         cells = [_run_cell(runs.get(m) or {}) for m in methods]
         lines.append(f"| {g['scene']}@{g['n_star']} | {g['seed']} | " + " | ".join(cells)
-                     + f" | {s / 3600:.2f} | {', '.join(hosts) or '?'} | {', '.join(cpus) or '?'} | {_codes(g)} |")
+                     + f" | {s / 3600:.2f} | {host} | {', '.join(cpus) or '?'} | {_codes(g)} |")
     lines += ["", f"All finished runs: {total / 3600:.2f} h of machine time.", ""]
     return "\n".join(lines)
 

@@ -63,17 +63,27 @@ def energy_ratio(row: dict, ref: dict) -> float | None:
     return a / b if a is not None and b else None
 
 
-def ke_over_recorded(per_seed: dict[int, dict]) -> dict:
-    """Table 2's energy ratio over the seeds that recorded it, where some did not (their cell stays
-    empty: every cell is over all its seeds): ``ke_ratio_recorded`` (mean, _ci_low, _ci_high) and
-    ``ke_ratio_recorded_seeds``; {} where none did. paper.md's further checks read it."""
+def over_recorded(per_seed: dict[int, dict], key: str) -> dict:
+    """A Table 2 quantity over the seeds that have it, where some do not (their cell stays empty:
+    every cell is over all its seeds): the energy ratio of seeds made before it was recorded, the
+    wall-clock speed-up of seeds whose runs were not on one machine (one_machine).
+    ``KEY_recorded`` (mean, _ci_low, _ci_high) and ``KEY_recorded_seeds``; {} where none has it.
+    paper.md reads them."""
     from ..metrics.stats import mean_ci
-    have = sorted(s for s, r in per_seed.items() if r.get("ke_ratio") is not None)
+    have = sorted(s for s, r in per_seed.items() if r.get(key) is not None)
     if not have:
         return {}
-    mean, lo, hi = mean_ci([per_seed[s]["ke_ratio"] for s in have])
-    return {"ke_ratio_recorded": mean, "ke_ratio_recorded_ci_low": lo, "ke_ratio_recorded_ci_high": hi,
-            "ke_ratio_recorded_seeds": have}
+    mean, lo, hi = mean_ci([per_seed[s][key] for s in have])
+    return {f"{key}_recorded": mean, f"{key}_recorded_ci_low": lo, f"{key}_recorded_ci_high": hi,
+            f"{key}_recorded_seeds": have}
+
+
+def machines(runs) -> int:
+    """How many machines a seed's runs ran on, as far as they recorded it: distinct (host, CPU,
+    boot id). Every VM here has the same host name and CPU model, so a wall-clock speed-up is a
+    ratio within one boot of one machine (docs/decisions/eval-one-machine.md). A run made before
+    boot ids were recorded has none: such runs count as one machine where host and CPU agree."""
+    return len({(r.get("host"), r.get("cpu"), r.get("boot_id")) for r in runs})
 
 
 def table1_quality(cfg: EvalConfig, out: Path, scene: str, n: int, seed: int, res: dict) -> dict:
@@ -292,7 +302,8 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
     from .layout import compare_dir, job_dir
     info = json.loads((out / "eval.json").read_text()).get("machine") or machine_info()
     t1, t2, tshift = [], [], []
-    ke_rec: dict[tuple, dict] = {}              # (scene, n*, method) -> paper.md's energy over the seeds with it
+    recorded: dict[tuple, dict] = {}            # (scene, n*, method) -> paper.md's over_recorded quantities
+    split: list[str] = []                       # the seeds whose runs were on more than one machine
     run_s = 0.0                                 # machine time of every finished run, whichever invocation ran it
     figs = out / "figures"
     figs.mkdir(exist_ok=True)
@@ -313,10 +324,14 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
                         missing.append(f"{tag} seed {seed}")     # not finished yet (--report on a partial evaluation)
                         continue
                     # ---- a group merged from another evaluation (eval/groups.py): its rows as they are
-                    for m in cfg.methods:
-                        s1[m][seed], s2[m][seed] = g["table1"][m], g["table2"][m]
-                    shifts[seed] = g.get("shift")
                     runs = g.get("runs") or {}
+                    apart = machines(r for m, r in runs.items() if m in cfg.methods) > 1
+                    for m in cfg.methods:
+                        s1[m][seed] = g["table1"][m]
+                        s2[m][seed] = {**g["table2"][m], "speedup_wall": None} if apart else g["table2"][m]
+                    if apart:
+                        split.append(f"{tag} seed {seed}")
+                    shifts[seed] = g.get("shift")
                     run_s += sum(r.get("run_s") or 0.0 for m, r in runs.items() if m in cfg.methods)
                     hosts.update(r["host"] for m, r in runs.items() if m in cfg.methods and r.get("host"))
                     clock = clock or g.get("temporal")
@@ -344,8 +359,11 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
                 # ---- Table 2
                 rows = {m: perf_row(r) for m, r in res.items()}
                 ref = rows["hires"]
+                apart = machines(res.values()) > 1
+                if apart:
+                    split.append(f"{tag} seed {seed}")
                 for m, row in rows.items():
-                    row["speedup_wall"] = ref["ms_wall"] / row["ms_wall"] if m != "hires" else None
+                    row["speedup_wall"] = ref["ms_wall"] / row["ms_wall"] if m != "hires" and not apart else None
                     row["speedup_model"] = ref["ms_model"] / row["ms_model"] if m != "hires" else None
                     row["ke_ratio"] = energy_ratio(row, ref)
                     s2[m][seed] = {k: v for k, v in row.items() if not k.startswith("_")}
@@ -363,6 +381,7 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
                 write_group(cfg, out, scene, n, seed, seed_rows(s1, seed), seed_rows(s2, seed),
                             {m: {"run_s": r.get("run_s"), "host": r.get("host"),
                                  "cpu": r.get("cpu") or _cpu_txt(job_dir(out, scene, n, seed, m)),
+                                 **({"boot_id": r["boot_id"]} if r.get("boot_id") else {}),
                                  "code": r.get("code"), "compare_version": r.get("compare_version"),
                                  **({"paused_s": r["paused_s"]} if r.get("paused_s") else {})}
                              for m, r in res.items()},
@@ -376,8 +395,9 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
             t1.extend(over_seeds(s1[m], T1_METRICS) for m in cfg.methods)
             for m in cfg.methods:
                 row = over_seeds(s2[m], T2_METRICS)
-                if row["ke_ratio"] is None:          # a seed made before the energy was recorded
-                    ke_rec[(scene, n, m)] = ke_over_recorded(s2[m])
+                for key in ("ke_ratio", "speedup_wall"):  # a seed made before the energy was recorded,
+                    if row[key] is None:                  # or whose runs were on more than one machine
+                        recorded.setdefault((scene, n, m), {}).update(over_recorded(s2[m], key))
                 t2.append(row)
             tshift.extend(shift_rows(scene, n, shifts))
     if not t2:
@@ -394,6 +414,10 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
           f"{seeds_text} Machine: {machine}.")
     executed = f" Jobs run by: {executor}." if executor else ""
     on_hosts = f" Runs on {len(hosts)} hosts ({', '.join(sorted(hosts))}): wall columns mix machines." if len(hosts) > 1 else ""
+    if split:
+        on_hosts += (f" No wall-clock speed-up for {', '.join(split)}: its runs were on more than one machine "
+                     "(another boot, or CPU; docs/decisions/eval-one-machine.md), so a cell over its seeds is "
+                     "empty.")
     sd0, s1 = run_temporal({"temporal": clock}).noise_sd()
     noise = (f", times a seeded timing noise of log-sd {sd0:.4f} + {s1:.5f} per ms, common to the methods of a seed "
              f"(docs/decisions/temporal-clock-noise.md); μ = frames over their time" if sd0 or s1 else
@@ -407,7 +431,7 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
     p1 = write_table1(t1, out, h1)
     p2 = write_table2(t2, out, h2)
     from .paper import comparison_markdown
-    t2_paper = [{**r, **ke_rec.get((r["scene"], r["n_star"], r["method"]), {})} for r in t2]
+    t2_paper = [{**r, **recorded.get((r["scene"], r["n_star"], r["method"]), {})} for r in t2]
     paper_md = comparison_markdown(t1, t2_paper, resolution=f"{cfg.width}x{cfg.height}", shift=tshift)
     write_atomic(out / "paper.md", lambda tmp: Path(tmp).write_text(paper_md))
     lines = ["# vipfluid eval", "", f"Command: `{command}`" if command else "", "",

@@ -75,6 +75,9 @@ def machine_info() -> dict:
     detail = cpu_detail()
     if detail:
         info["cpu_detail"] = detail
+    boot = boot_id()
+    if boot:
+        info["boot_id"] = boot
     try:
         here = Path(__file__).resolve().parent
         rev = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5)
@@ -85,6 +88,16 @@ def machine_info() -> dict:
     except (OSError, subprocess.SubprocessError):
         pass
     return info
+
+
+def boot_id(path: str = "/proc/sys/kernel/random/boot_id") -> str | None:
+    """The running kernel's boot id (Linux; None elsewhere): one machine, from one boot to the next.
+    A VM's host name and CPU model may be the same on two machines; two runs with one boot id ran
+    on one machine, so their wall-clock times may be compared (eval/report.py)."""
+    try:
+        return Path(path).read_text().strip() or None
+    except OSError:
+        return None
 
 
 def cpu_detail(cpuinfo: str = "/proc/cpuinfo", cache: str = "/sys/devices/system/cpu/cpu0/cache") -> str | None:
