@@ -577,6 +577,23 @@ def test_a_pause_file_holds_a_run_between_frames_and_its_wait_is_in_no_timing(qu
     assert job.hold_while_paused(pause) == 0.0 and job.hold_while_paused(None) == 0.0
 
 
+def test_an_evaluation_may_be_queued_held_by_a_pause_file(tmp_path):
+    """`mkdir OUT && touch OUT/PAUSE` before `vipfluid eval --out OUT`: it starts held (the
+    machine busy with a timing); any other file in OUT still needs --force."""
+    from vipfluid.eval.harness import prepare
+    cfg = eval_config("quick")
+    held = tmp_path / "held"
+    held.mkdir()
+    (held / "PAUSE").touch()
+    prepare(cfg, held, force=False)
+    assert (held / "eval.json").exists() and (held / "PAUSE").exists()
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "notes.txt").write_text("mine")
+    with pytest.raises(ConfigError, match="is not empty and holds no evaluation"):
+        prepare(cfg, other, force=False)
+
+
 def test_runs_md_says_which_runs_were_paused():
     from vipfluid.eval.publish import runs_table
     g = {"scene": "single-dam", "n_star": 500, "seed": 0,

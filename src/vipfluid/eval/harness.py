@@ -72,6 +72,7 @@ def prepare(cfg: EvalConfig, out: Path, force: bool) -> None:
     """Check DIR: a new one, or one holding this same evaluation (resume; other seeds may be
     added); never silently mixed. Runs of an evaluation made before seeds (runs/SCENE@N/METHOD/)
     are moved to their seed's directory."""
+    from .job import PAUSE_FILE
     out.mkdir(parents=True, exist_ok=True)
     meta = out / "eval.json"
     want = cfg.model_dump(mode="json")
@@ -85,7 +86,8 @@ def prepare(cfg: EvalConfig, out: Path, force: bool) -> None:
             shutil.rmtree(out / "compare", ignore_errors=True)
         else:
             upgrade_layout(out, stored)
-    elif any(out.iterdir()) and not force:
+    elif any(p.name != PAUSE_FILE for p in out.iterdir()) and not force:
+        # a lone PAUSE file: an evaluation queued to start held (docs/eval.md, *Pausable*)
         raise ConfigError(f"--out: {out} is not empty and holds no evaluation (use --force)")
     from ..io.output import machine_info, write_json_atomic
     write_json_atomic(meta, {"config": want, "layout": LAYOUT, "machine": machine_info()})

@@ -22,6 +22,7 @@ from .config import EvalConfig
 
 
 PAUSE_ENV = "VIPFLUID_PAUSE_FILE"
+PAUSE_FILE = "PAUSE"            # OUT/PAUSE: touch it to hold the evaluation between frames (docs/eval.md)
 """The file whose presence holds a run between two frames (set by executors.run_job to OUT/PAUSE)."""
 
 
