@@ -49,12 +49,12 @@ def run_job(cfg: EvalConfig, out: Path, scene: str, n_star: int, seed: int, meth
         shutil.rmtree(d, ignore_errors=True)        # an interrupted job starts again
         d.mkdir(parents=True)
     (d / "spec.json").write_text(json.dumps(spec, indent=2))
-    hold_while_paused(out / PAUSE_FILE)                # a pause asked for between two jobs holds the next one
+    hold_while_paused(out / PAUSE_FILE)             # a pause asked for between two jobs holds the next one
     log = d.parent / f"{method}{'.recompare' if spec.get('compare_only') else ''}.log"
     env = dict(os.environ)
     src = str(Path(__file__).resolve().parents[2])
     env["PYTHONPATH"] = src + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    env[PAUSE_ENV] = str(out / PAUSE_FILE)           # touch OUT/PAUSE: every job holds before its next frame
+    env[PAUSE_ENV] = str(out / PAUSE_FILE)        # touch OUT/PAUSE: every job holds before its next frame
     if threads and not env.get("VIPFLUID_THREADS"):
         env["VIPFLUID_THREADS"] = str(int(threads))
     with open(log, "w") as f:

@@ -22,8 +22,9 @@ from .config import EvalConfig
 
 
 PAUSE_ENV = "VIPFLUID_PAUSE_FILE"
-PAUSE_FILE = "PAUSE"            # OUT/PAUSE: touch it to hold the evaluation between frames (docs/eval.md)
 """The file whose presence holds a run between two frames (set by executors.run_job to OUT/PAUSE)."""
+PAUSE_FILE = "PAUSE"
+"""OUT/PAUSE's name: touch it to hold the evaluation between frames (docs/eval.md, *Pausable*)."""
 
 
 def hold_while_paused(pause_file: Path | None, poll_s: float = 1.0) -> float:

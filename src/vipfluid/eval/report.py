@@ -66,7 +66,7 @@ def energy_ratio(row: dict, ref: dict) -> float | None:
 def over_recorded(per_seed: dict[int, dict], key: str) -> dict:
     """A Table 2 quantity over the seeds that have it, where some do not (their cell stays empty:
     every cell is over all its seeds): the energy ratio of seeds made before it was recorded, the
-    wall-clock speed-up of seeds whose runs were not on one machine (one_machine).
+    wall-clock speed-up of seeds whose runs were not on one machine (machines).
     ``KEY_recorded`` (mean, _ci_low, _ci_high) and ``KEY_recorded_seeds``; {} where none has it.
     paper.md reads them."""
     from ..metrics.stats import mean_ci
