@@ -1,6 +1,4 @@
 """The grid neighbour search equals brute force; the counting sort is a stable permutation."""
-import os
-
 import numpy as np
 import pytest
 import taichi as ti
@@ -48,9 +46,9 @@ def test_rows_unrolled_or_looped_give_the_same_lists_in_the_same_order(rng, monk
     (VIPFLUID_FAST_COMPILE, this suite: shorter kernels to compile): the same slots in the same
     order, so every list, and every bit computed from the lists, is the same. Includes a crowded
     corner and particles above the domain (clamped into the guard cells, the whole cube scanned)."""
+    from vipfluid.backend import fast_compile
     from vipfluid.solver import grid
-    fast = os.environ.get("VIPFLUID_FAST_COMPILE", "") not in ("", "0")
-    assert grid.UNROLL_ROWS is not fast
+    assert grid.UNROLL_ROWS is not fast_compile()
     n = 1500
     lo, hi = np.zeros(3), np.array([1.0, 0.6, 0.8])
     x = rng.uniform(lo, hi, (n, 3))

@@ -18,6 +18,11 @@ class BackendError(RuntimeError):
     """The requested Taichi backend is unknown or unavailable."""
 
 
+def fast_compile() -> bool:
+    """Whether ``VIPFLUID_FAST_COMPILE`` asks for fast compiles (set and not "0"; see :func:`init`)."""
+    return os.environ.get("VIPFLUID_FAST_COMPILE", "") not in ("", "0")
+
+
 def init(arch: str = "cpu", *, threads: int | None = None, debug: bool = False, quiet: bool = True) -> str:
     """Initialise Taichi on ``arch`` (cpu|cuda|vulkan|auto) once; return the arch actually used.
 
@@ -45,7 +50,7 @@ def init(arch: str = "cpu", *, threads: int | None = None, debug: bool = False, 
     if threads:
         kwargs["cpu_max_num_threads"] = int(threads)
     from vipfluid.solver import grid
-    fast = os.environ.get("VIPFLUID_FAST_COMPILE", "") not in ("", "0")
+    fast = fast_compile()
     grid.UNROLL_ROWS = not fast
     if fast:
         kwargs["advanced_optimization"] = False
