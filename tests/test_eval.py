@@ -570,11 +570,96 @@ def test_a_pause_file_holds_a_run_between_frames_and_its_wait_is_in_no_timing(qu
     assert sum(row["wall_ms"] for row in r["rows"]) / 1000.0 <= end - resumed[0]
     assert r["run_s"] <= end - resumed[0]
 
-    def untimed(rows):
-        timed = {"wall_ms", "adapt_ms"} | ({"clock_ms", "tau"} if rows[0]["clock"] == "wall" else set())
-        return [{k: x for k, x in row.items() if k not in timed} for row in rows]
-    assert untimed(r["rows"]) == untimed(before["rows"]) and r["quality"] == before["quality"]
+    assert _untimed(r["rows"]) == _untimed(before["rows"]) and r["quality"] == before["quality"]
     assert job.hold_while_paused(pause) == 0.0 and job.hold_while_paused(None) == 0.0
+
+
+def _untimed(rows):
+    """A run's rows without what the wall clock drew (a frame's times; τ on the wall clock)."""
+    timed = {"wall_ms", "adapt_ms"} | ({"clock_ms", "tau"} if rows[0]["clock"] == "wall" else set())
+    return [{k: x for k, x in row.items() if k not in timed} for row in rows]
+
+
+class _Killed(BaseException):
+    """A kill between two frames (the spy below raises it where the job would hold for a pause)."""
+
+
+@pytest.mark.parametrize("method,kill_before", [("hires", 33), ("vip-tsp", 23)])
+def test_a_killed_job_resumes_from_its_last_resume_point_with_the_bits_of_the_run_that_never_stopped(
+        quick, tmp_path, monkeypatch, method, kill_before):
+    """A job killed between frames (a session's end, a pre-empted node) and run again goes on from
+    its last resume point: the same rows, frames, checkpoint and Table 1 as the run that never
+    stopped; result.json says where it resumed, the resume point is gone. HiRes is killed after
+    its checkpoint frame (30), vip-tsp (every Alg. 3 state) before it."""
+    from vipfluid.eval import job
+    from vipfluid.state import State
+    cfg, out, _ = quick
+    d = job_dir(out, cfg.scenes[0], cfg.n_stars[0], 0, method)
+    before = json.loads((d / "result.json").read_text())
+    spec = json.loads((d / "spec.json").read_text())
+    here = tmp_path / method
+    spec["dir"], spec["resume_every_s"] = str(here), 0.0      # a resume point after every frame
+    calls = []
+
+    def kill(pause_file, *a, **kw):          # called before every frame
+        calls.append(1)
+        if len(calls) == kill_before:
+            raise _Killed
+        return 0.0
+    monkeypatch.setattr(job, "hold_while_paused", kill)
+    with pytest.raises(_Killed):
+        job.run(spec)
+    assert not (here / "result.json").exists() and job.has_resume_point(here)
+    point = json.loads((here / job.RESUME_DIR / "resume.json").read_text())
+    assert point["frame"] == kill_before - 1 and len(point["rows"]) == kill_before - 1
+    assert [f.name for f in (here / job.RESUME_DIR).glob("state-*.npz")] == [f"state-{kill_before - 1:05d}.npz"]
+    monkeypatch.setattr(job, "hold_while_paused", lambda *a, **kw: 0.0)
+    job.run(spec)
+    r = json.loads((here / "result.json").read_text())
+    assert r["resumed_before_frames"] == [kill_before] and [g["from_frame"] for g in r["segments"]] == [1, kill_before]
+    assert r["boot_id"] == before["boot_id"] and r["run_s"] > 0 and r["resume_save_s"] > 0
+    assert _untimed(r["rows"]) == _untimed(before["rows"]) and r["ssim_per_frame"] == before["ssim_per_frame"]
+    assert r["quality"] == before["quality"] and r["conversion"] == before["conversion"]
+    assert not (here / job.RESUME_DIR).exists()
+    for png in sorted(d.glob("*.png")):
+        assert (here / png.name).read_bytes() == png.read_bytes(), png.name
+    if method == "hires":
+        assert np.array_equal(np.load(here / "frames.npy"), np.load(d / "frames.npy"))
+        a, b = State.load(here / "checkpoint.npz"), State.load(d / "checkpoint.npz")
+        assert a.fields.keys() == b.fields.keys() and all(np.array_equal(a.fields[k], b.fields[k]) for k in a.fields)
+        assert np.array_equal(np.load(here / "saliency_rank.npy"), np.load(d / "saliency_rank.npy"), equal_nan=True)
+    # Table 2 leaves the resumed segment's first frame (compiled again) out of the wall time
+    from vipfluid.eval.report import perf_row
+    r["rows"][kill_before - 1]["wall_ms"] = 1e9
+    assert perf_row(r)["ms_wall"] < 1e8
+
+
+def test_an_interrupted_jobs_directory_is_kept_where_it_has_a_resume_point(tmp_path, monkeypatch):
+    """executors.run_job starts a job with no resume point from an empty directory, and keeps one
+    with a resume point (the job goes on from it), its log appended to."""
+    import subprocess
+    from vipfluid.eval import executors, job
+    cfg = eval_config("quick", methods=["hires"])
+    d = job_dir(tmp_path, cfg.scenes[0], cfg.n_stars[0], 0, "hires")
+    (d / job.RESUME_DIR).mkdir(parents=True)
+    (d / job.RESUME_DIR / "resume.json").write_text("{}")
+    (d.parent / "hires.log").write_text("the first segment\n")
+    seen = []
+
+    def fake(argv, stdout, **kw):             # the job's process: sees its directory, writes a result
+        seen.append(job.has_resume_point(d))
+        stdout.write("the second segment\n")
+        (d / "result.json").write_text("{}")
+        return subprocess.CompletedProcess(argv, 0)
+    monkeypatch.setattr(executors.subprocess, "run", fake)
+    assert executors.run_job(cfg, tmp_path, cfg.scenes[0], cfg.n_stars[0], 0, "hires")
+    assert seen == [True] and (d.parent / "hires.log").read_text() == "the first segment\nthe second segment\n"
+    (d / "result.json").unlink()
+    (d / "stale.png").write_text("x")
+    import shutil
+    shutil.rmtree(d / job.RESUME_DIR)
+    assert executors.run_job(cfg, tmp_path, cfg.scenes[0], cfg.n_stars[0], 0, "hires")
+    assert seen == [True, False] and not (d / "stale.png").exists()
 
 
 def test_an_evaluation_may_be_queued_held_by_a_pause_file(tmp_path):

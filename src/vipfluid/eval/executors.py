@@ -37,7 +37,7 @@ def run_job(cfg: EvalConfig, out: Path, scene: str, n_star: int, seed: int, meth
             threads: int | None = None) -> bool:
     """Run one job unless it has finished before; True if it ran. ``threads`` caps the job's CPU
     threads (VIPFLUID_THREADS) where the environment does not already."""
-    from .job import PAUSE_ENV, PAUSE_FILE, current, hold_while_paused
+    from .job import PAUSE_ENV, PAUSE_FILE, current, has_resume_point, hold_while_paused
     out = Path(out)
     d = job_dir(out, scene, n_star, seed, method)
     if current(d / "result.json", method):
@@ -45,8 +45,8 @@ def run_job(cfg: EvalConfig, out: Path, scene: str, n_star: int, seed: int, meth
     spec = make_spec(cfg, scene, n_star, seed, method, d, job_dir(out, scene, n_star, seed, "hires"))
     if (d / "result.json").exists():
         spec["compare_only"] = True                 # an older comparison: compare the run again
-    else:
-        shutil.rmtree(d, ignore_errors=True)        # an interrupted job starts again
+    elif not has_resume_point(d):
+        shutil.rmtree(d, ignore_errors=True)        # an interrupted job with no resume point starts again
         d.mkdir(parents=True)
     (d / "spec.json").write_text(json.dumps(spec, indent=2))
     hold_while_paused(out / PAUSE_FILE)             # a pause asked for between two jobs holds the next one
@@ -57,7 +57,7 @@ def run_job(cfg: EvalConfig, out: Path, scene: str, n_star: int, seed: int, meth
     env[PAUSE_ENV] = str(out / PAUSE_FILE)        # touch OUT/PAUSE: every job holds before its next frame
     if threads and not env.get("VIPFLUID_THREADS"):
         env["VIPFLUID_THREADS"] = str(int(threads))
-    with open(log, "w") as f:
+    with open(log, "a" if has_resume_point(d) else "w") as f:     # a resumed job's log goes on
         r = subprocess.run([sys.executable, "-m", "vipfluid.eval.job", str(d / "spec.json")], stdout=f,
                            stderr=subprocess.STDOUT, env=env)
     if r.returncode != 0 or not (d / "result.json").exists():

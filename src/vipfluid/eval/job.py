@@ -6,6 +6,12 @@ SPEC.json``) so that every run starts with a fresh Taichi and its memory is retu
 Writes into the job directory: result.json (last, atomically), figure frames (PNG), the compared
 frame (compare.png); HiRes also writes frames.npy (its rendered frames, the SSIM-cumul
 reference), checkpoint.npz, reference.png and saliency.npy/.png (the salient-region mask's source).
+
+A job resumes where it was stopped (docs/decisions/eval-resume-mid-run.md): every
+``RESUME_EVERY_S`` seconds, between two frames, it writes a resume point into ``resume/``: the
+simulation's whole state (``Simulation.get_state``, the bits of the run that never stopped) and
+the rows so far. A killed job, run again, goes on from its last resume point; result.json says
+where it resumed (``resumed_before_frames``) and on which machines and code its segments ran.
 """
 from __future__ import annotations
 
@@ -25,6 +31,12 @@ PAUSE_ENV = "VIPFLUID_PAUSE_FILE"
 """The file whose presence holds a run between two frames (set by executors.run_job to OUT/PAUSE)."""
 PAUSE_FILE = "PAUSE"
 """OUT/PAUSE's name: touch it to hold the evaluation between frames (docs/eval.md, *Pausable*)."""
+RESUME_DIR = "resume"
+"""The job directory's resume point (resume.json and the state file it names), removed at the end."""
+RESUME_EVERY_S = 300.0
+"""Seconds of running between two resume points (a spec's ``resume_every_s`` overrides it; 0: every frame)."""
+_RESUME_KEYS = ("config", "scene", "n_star", "seed", "method", "adaptivity", "saliency")
+"""The spec entries a resume point must share with the job resuming it."""
 
 
 def hold_while_paused(pause_file: Path | None, poll_s: float = 1.0) -> float:
@@ -92,6 +104,62 @@ def quality(ref: np.ndarray, img: np.ndarray, saliency: np.ndarray, gaze_px, fov
     return out
 
 
+def _resume_spec(spec: dict) -> dict:
+    return {k: spec.get(k) for k in _RESUME_KEYS}
+
+
+def load_resume_point(out: Path, spec: dict) -> tuple[dict, object] | None:
+    """The job directory's resume point for this spec: (its resume.json, its State), or None
+    where there is none, it is unreadable, or it belongs to another configuration (said in one
+    line: the job then starts from frame 1)."""
+    from ..config import ConfigError
+    from ..state import State
+    f = out / RESUME_DIR / "resume.json"
+    if not f.exists():
+        return None
+    try:
+        point = json.loads(f.read_text())
+        if point.get("spec") != _resume_spec(spec):
+            print(f"resume point {f} is another configuration's: starting from frame 1", flush=True)
+            return None
+        return point, State.load(out / RESUME_DIR / point["state"])
+    except (ValueError, KeyError, OSError, ConfigError) as err:
+        print(f"resume point {f} unreadable ({err.__class__.__name__}): starting from frame 1", flush=True)
+        return None
+
+
+def has_resume_point(out: Path) -> bool:
+    """Whether a job directory holds a resume point (executors.run_job keeps such a directory)."""
+    return (Path(out) / RESUME_DIR / "resume.json").exists()
+
+
+def _write_resume_point(out: Path, spec: dict, sim, k: int, book: dict, ref_frames) -> float:
+    """Frames 1..k done: flush HiRes's frames, write the state, then resume.json naming it (both
+    atomically, so a kill at any instant leaves the previous point or this one), then drop the
+    previous state file. The seconds it took (left out of run_s)."""
+    from ..io.output import write_json_atomic
+    t = time.perf_counter()
+    d = out / RESUME_DIR
+    if ref_frames is not None and hasattr(ref_frames, "flush"):
+        ref_frames.flush()
+    name = f"state-{k:05d}.npz"
+    sim.get_state().save(d / name)
+    write_json_atomic(d / "resume.json", {"spec": _resume_spec(spec), "frame": k, "state": name, **book})
+    for old in d.glob("state-*.npz"):
+        if old.name != name:
+            old.unlink()
+    return time.perf_counter() - t
+
+
+def _joined(values) -> str | None:
+    """The distinct values of the run's segments, in order, joined by '+' (one value: itself)."""
+    out = []
+    for v in values:
+        if v is not None and v not in out:
+            out.append(v)
+    return "+".join(str(v) for v in out) if out else None
+
+
 def make_spec(cfg: EvalConfig, scene: str, n_star: int, seed: int, method: str, out_dir, reference_dir,
               adaptivity: dict | None = None, saliency: dict | None = None) -> dict:
     """The job description :func:`run` reads: the evaluation's settings, the run, its output
@@ -140,20 +208,41 @@ def run(spec: dict) -> dict:
     cam = camera_for(sim.scene, W, H)
     gaze = gaze_from_spec(cfg.gaze, cam)
     fig_frames = set(range(cfg.figure_every, cfg.frames + 1, cfg.figure_every))
-    ref_frames = None
+    from ..io.output import machine_info
+    info = machine_info()
+    cpu = info.get("cpu_model")
+    if info.get("cpu_detail"):            # runs.md: a VM's "AMD EPYC" may be any generation
+        cpu = f"{cpu or '?'} ({info['cpu_detail']})"
+    segment = {"from_frame": 1, "host": info["hostname"], "cpu": cpu, "boot_id": info.get("boot_id"),
+               "code": info.get("git_commit")}
+    book = {"rows": [], "ssims": [], "paused_s": 0.0, "paused_at": [], "run_s": 0.0, "resume_save_s": 0.0,
+            "resumed_at": [], "segments": []}
+    point = load_resume_point(out, spec)
+    if point is not None:
+        p, state = point
+        sim.set_state(state)
+        book = {k: p[k] for k in book}
+        book["resumed_at"].append(int(p["frame"]) + 1)
+        segment["from_frame"] = int(p["frame"]) + 1
+        print(f"resumed from frame {p['frame']} (resume point of {p['segments'][-1]['boot_id'] if p['segments'] else '?'})", flush=True)
+    k0 = sim.frame
+    book["segments"].append(segment)
     if is_ref:
-        ref_frames = np.lib.format.open_memmap(out / "frames.npy", mode="w+", dtype=np.uint8, shape=(cfg.frames, H, W, 3))
+        f = out / "frames.npy"
+        ref_frames = (np.lib.format.open_memmap(f, mode="r+") if point is not None else
+                      np.lib.format.open_memmap(f, mode="w+", dtype=np.uint8, shape=(cfg.frames, H, W, 3)))
     else:
         ref_frames = np.load(ref_dir / "frames.npy", mmap_mode="r")
-    rows, ssims = [], []
+    rows, ssims = book["rows"], book["ssims"]
+    every = float(spec.get("resume_every_s", RESUME_EVERY_S))
     pause = Path(os.environ[PAUSE_ENV]) if os.environ.get(PAUSE_ENV) else None
-    paused_s, paused_at = 0.0, []
-    t0 = time.perf_counter()
-    for k in range(1, cfg.frames + 1):
+    t0 = last_point = time.perf_counter()
+    run_s0, paused0, save0 = book["run_s"], book["paused_s"], book["resume_save_s"]
+    for k in range(k0 + 1, cfg.frames + 1):
         waited = hold_while_paused(pause)
         if waited:
-            paused_s += waited
-            paused_at.append(k)
+            book["paused_s"] += waited
+            book["paused_at"].append(k)
         st = sim.step()
         state = sim.state()
         # the whole liquid's kinetic energy (J): Table 2's energy against HiRes (report.perf_row)
@@ -179,22 +268,27 @@ def run(spec: dict) -> dict:
             write_png(out / "saliency.png", _saliency_png(sal["s"]))
             write_png(out / "reference.png", img)
             write_json_atomic(out / "reference.json", {"gaze_uv": [float(u) for u in gs.uv], "time": sim.time})
-    run_s = time.perf_counter() - t0 - paused_s       # the pauses between frames left out
+        now = time.perf_counter()
+        if k == cfg.frames or now - last_point >= every:
+            # this segment's running time so far, the pauses and earlier resume points left out
+            book["run_s"] = run_s0 + (now - t0) - (book["paused_s"] - paused0) - (book["resume_save_s"] - save0)
+            book["resume_save_s"] += _write_resume_point(out, spec, sim, k, book, ref_frames if is_ref else None)
+            last_point = time.perf_counter()
     if is_ref:
         ref_frames.flush()
-    from ..io.output import machine_info
-    info = machine_info()
-    cpu = info.get("cpu_model")
-    if info.get("cpu_detail"):            # runs.md: a VM's "AMD EPYC" may be any generation
-        cpu = f"{cpu or '?'} ({info['cpu_detail']})"
+    segs = book["segments"]
     result = {"scene": scene, "n_star": n_star, "seed": seed, "method": method, "rows": rows, "ssim_per_frame": ssims,
-              "run_s": run_s, "paused_s": paused_s, "paused_before_frames": paused_at,
-              "arch": sim.arch, "host": info["hostname"], "cpu": cpu, "boot_id": info.get("boot_id"), "code": info.get("git_commit"),
+              "run_s": book["run_s"], "paused_s": book["paused_s"], "paused_before_frames": book["paused_at"],
+              "resumed_before_frames": book["resumed_at"], "resume_save_s": book["resume_save_s"], "segments": segs,
+              "arch": sim.arch, "host": _joined(g["host"] for g in segs), "cpu": _joined(g["cpu"] for g in segs),
+              "boot_id": _joined(g["boot_id"] for g in segs), "code": _joined(g["code"] for g in segs),
               "temporal": sim.temporal_cfg.model_dump(mode="json"), "config": sim.describe()}
     del sim
     result.update(compare(spec, cfg, is_ref))
     result["quality"]["ssim_cumul"] = 1.0 if is_ref else float(np.mean(ssims))
     write_json_atomic(out / "result.json", result)
+    import shutil
+    shutil.rmtree(out / RESUME_DIR, ignore_errors=True)     # the run is whole: its resume point goes
     return result
 
 

@@ -34,12 +34,14 @@ def model_ms(res: dict, rows, tc=None) -> np.ndarray:
 
 
 def perf_row(res: dict) -> dict:
-    """Table 2 quantities of one run: frame 1 (JIT compilation) is left out of every timing; the
-    wall time is the median (robust to a shared machine's stalls), the model time the mean."""
+    """Table 2 quantities of one run: frame 1 (JIT compilation) is left out of every timing, and so
+    is the wall time of the first frame of a resumed segment (compiled again); the wall time is
+    the median (robust to a shared machine's stalls), the model time the mean."""
     tc = run_temporal(res)
     rows = res["rows"][1:] or res["rows"]
     n = np.array([r["particles"] for r in rows], float)
-    wall = np.array([r["wall_ms"] for r in rows], float)
+    resumed = set(res.get("resumed_before_frames") or ())
+    wall = np.array([r["wall_ms"] for r in rows if int(r["frame"]) not in resumed] or [r["wall_ms"] for r in rows], float)
     model = model_ms(res, rows, tc)
     w, m = _rate(wall, tc.ptpe_a, tc.ptpe_b), _rate(model, tc.ptpe_a, tc.ptpe_b)
     tau = np.array([r["tau"] if r.get("tau") is not None else np.nan for r in rows], float)
@@ -218,7 +220,9 @@ def _figures(cfg: EvalConfig, out: Path, scene: str, n: int, seed: int, res: dic
                      "ms_model": model_ms(r, rr),
                      "tau": np.array([x["tau"] if x["tau"] is not None and math.isfinite(x["tau"]) else np.nan
                                       for x in rr], float)}
-        series[m]["ms_wall"][0] = np.nan      # JIT compilation
+        series[m]["ms_wall"][0] = np.nan      # JIT compilation (and again where a segment resumed)
+        for f in r.get("resumed_before_frames") or ():
+            series[m]["ms_wall"][int(f) - 1] = np.nan
     p_series = plot_series(series, figs / f"{tag}-series.png", keys=("particles", "ms_wall", "ms_model", "tau"),
                            title=f"{scene}, n* = {n}{of_seed}: particles, frame time (wall, model clock), PTPE tau "
                                  f"(window of {cfg.temporal.get('window', 30)} frames, {res['hires']['temporal']['clock']} clock)")
