@@ -679,16 +679,20 @@ def test_an_evaluation_may_be_queued_held_by_a_pause_file(tmp_path):
         prepare(cfg, other, force=False)
 
 
-def test_runs_md_says_which_runs_were_paused():
+def test_runs_md_says_which_runs_were_paused_or_resumed():
     from vipfluid.eval.publish import runs_table
     g = {"scene": "single-dam", "n_star": 500, "seed": 0,
          "runs": {"hires": {"run_s": 100.0, "host": "h", "code": "abc"},
                   "vip": {"run_s": 80.0, "paused_s": 12.4, "host": "h", "code": "abc"}}}
     row = [ln for ln in runs_table([g]).splitlines() if ln.startswith("| single-dam@500")][0]
-    assert "| 100 |" in row and "| 80 (+12 paused) |" in row and "| 0.05 | h |" in row
+    assert "| 100 |" in row and "| 80 (+12 paused) |" in row and "| 0.05 | h |" in row and row.endswith("| abc |")
     g["runs"]["vip"]["boot_id"] = "another"                      # resumed after a reboot
     row = [ln for ln in runs_table([g]).splitlines() if ln.startswith("| single-dam@500")][0]
     assert "| h (2 machines) |" in row
+    # a job killed and gone on from its resume point, its segments at two commits
+    g["runs"]["hires"].update(resumed_before_frames=[57, 120], code="abc+def")
+    row = [ln for ln in runs_table([g]).splitlines() if ln.startswith("| single-dam@500")][0]
+    assert "| 100 (resumed at frame 57, 120) |" in row and row.endswith("| abc, def |")
 
 
 def test_a_published_group_without_the_shift_check_gets_a_reruns_once_its_rows_prove_it_is_the_same_run(quick, tmp_path, capsys):

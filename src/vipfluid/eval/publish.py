@@ -65,7 +65,7 @@ def runs_table(groups: list[dict]) -> str:
     methods = ("hires", "lores", "fovfluid", "vip", "vip-tsp")
     lines = ["# The runs behind the tables", "",
              "Machine time of each run (`run_s`: the 200 frames from the initial state, rendering and "
-             "per-frame SSIM included; the 5 compared frames after the checkpoint not; '+P paused': P s held between two frames by `OUT/PAUSE`, not in run_s nor in any frame's time), its host and CPU, from "
+             "per-frame SSIM included; the 5 compared frames after the checkpoint not; '+P paused': P s held between two frames by `OUT/PAUSE`, not in run_s nor in any frame's time; 'resumed at frame F': killed and gone on from its resume point, the frames it redid not counted twice), its host and CPU, from "
              "each group file (groups/SCENE@N/seedS.json); code: the commits its runs ran at ('?': a run "
              "made before runs recorded it; each run's `compare_version` in the group file says which comparison Table 1 took, eval/job.py). "
              "A wall-clock speed-up is a ratio within one machine: a (scene, n*, seed) whose runs were on more than "
@@ -89,15 +89,19 @@ def runs_table(groups: list[dict]) -> str:
 
 
 def _run_cell(r: dict) -> str:
-    """A run's run_s, and the time it was held by OUT/PAUSE (between frames, not in run_s) if any."""
+    """A run's run_s, the time it was held by OUT/PAUSE (between frames, not in run_s) if any, and
+    the frames it resumed before (a killed job gone on from its resume point)."""
     if r.get("run_s") is None:
         return "–"
-    return f"{r['run_s']:.0f}" + (f" (+{r['paused_s']:.0f} paused)" if r.get("paused_s") else "")
+    return (f"{r['run_s']:.0f}" + (f" (+{r['paused_s']:.0f} paused)" if r.get("paused_s") else "")
+            + (" (resumed at frame " + ", ".join(str(f) for f in r["resumed_before_frames"]) + ")"
+               if r.get("resumed_before_frames") else ""))
 
 
 def _codes(g: dict) -> str:
-    """The commits the group's runs ran at (short; '?' for runs that did not record one)."""
-    codes = sorted({(r.get("code") or "?")[:9] for r in (g.get("runs") or {}).values()})
+    """The commits the group's runs ran at (short; '?' for runs that did not record one; a resumed
+    run's segments may name two, joined by '+')."""
+    codes = sorted({(c or "?")[:9] for r in (g.get("runs") or {}).values() for c in (r.get("code") or "?").split("+")})
     return ", ".join(codes) if codes else (g.get("code") or "?")[:9]
 
 

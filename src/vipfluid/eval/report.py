@@ -387,7 +387,9 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
                                  "cpu": r.get("cpu") or _cpu_txt(job_dir(out, scene, n, seed, m)),
                                  **({"boot_id": r["boot_id"]} if r.get("boot_id") else {}),
                                  "code": r.get("code"), "compare_version": r.get("compare_version"),
-                                 **({"paused_s": r["paused_s"]} if r.get("paused_s") else {})}
+                                 **({"paused_s": r["paused_s"]} if r.get("paused_s") else {}),
+                                 **({"resumed_before_frames": r["resumed_before_frames"]}
+                                    if r.get("resumed_before_frames") else {})}
                              for m, r in res.items()},
                             res["hires"]["temporal"], qual["hires"]["flip_ppd"], code, shift=shifts[seed])
             if not s1["hires"]:
