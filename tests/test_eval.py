@@ -611,7 +611,7 @@ def test_a_killed_job_resumes_from_its_last_resume_point_with_the_bits_of_the_ru
         job.run(spec)
     assert not (here / "result.json").exists() and job.has_resume_point(here)
     point = json.loads((here / job.RESUME_DIR / "resume.json").read_text())
-    assert point["frame"] == kill_before - 1 and len(point["rows"]) == kill_before - 1
+    assert point["frame"] == kill_before - 1 and len(point["rows"]) == kill_before - 1 and point["resume_save_s"] > 0
     assert [f.name for f in (here / job.RESUME_DIR).glob("state-*.npz")] == [f"state-{kill_before - 1:05d}.npz"]
     monkeypatch.setattr(job, "hold_while_paused", lambda *a, **kw: 0.0)
     job.run(spec)

@@ -133,10 +133,11 @@ def has_resume_point(out: Path) -> bool:
     return (Path(out) / RESUME_DIR / "resume.json").exists()
 
 
-def _write_resume_point(out: Path, spec: dict, sim, k: int, book: dict, ref_frames) -> float:
+def _write_resume_point(out: Path, spec: dict, sim, k: int, book: dict, ref_frames) -> None:
     """Frames 1..k done: flush HiRes's frames, write the state, then resume.json naming it (both
     atomically, so a kill at any instant leaves the previous point or this one), then drop the
-    previous state file. The seconds it took (left out of run_s)."""
+    previous state file. The seconds it takes go to ``book["resume_save_s"]`` (left out of run_s),
+    the state's before resume.json is written."""
     from ..io.output import write_json_atomic
     t = time.perf_counter()
     d = out / RESUME_DIR
@@ -144,11 +145,13 @@ def _write_resume_point(out: Path, spec: dict, sim, k: int, book: dict, ref_fram
         ref_frames.flush()
     name = f"state-{k:05d}.npz"
     sim.get_state().save(d / name)
+    t1 = time.perf_counter()
+    book["resume_save_s"] += t1 - t
     write_json_atomic(d / "resume.json", {"spec": _resume_spec(spec), "frame": k, "state": name, **book})
     for old in d.glob("state-*.npz"):
         if old.name != name:
             old.unlink()
-    return time.perf_counter() - t
+    book["resume_save_s"] += time.perf_counter() - t1
 
 
 def _joined(values) -> str | None:
@@ -272,7 +275,7 @@ def run(spec: dict) -> dict:
         if k == cfg.frames or now - last_point >= every:
             # this segment's running time so far, the pauses and earlier resume points left out
             book["run_s"] = run_s0 + (now - t0) - (book["paused_s"] - paused0) - (book["resume_save_s"] - save0)
-            book["resume_save_s"] += _write_resume_point(out, spec, sim, k, book, ref_frames if is_ref else None)
+            _write_resume_point(out, spec, sim, k, book, ref_frames if is_ref else None)
             last_point = time.perf_counter()
     if is_ref:
         ref_frames.flush()
