@@ -141,7 +141,7 @@ def _write_resume_point(out: Path, spec: dict, sim, k: int, book: dict, ref_fram
     from ..io.output import write_json_atomic
     t = time.perf_counter()
     d = out / RESUME_DIR
-    if ref_frames is not None and hasattr(ref_frames, "flush"):
+    if ref_frames is not None:
         ref_frames.flush()
     name = f"state-{k:05d}.npz"
     sim.get_state().save(d / name)
@@ -277,8 +277,6 @@ def run(spec: dict) -> dict:
             book["run_s"] = run_s0 + (now - t0) - (book["paused_s"] - paused0) - (book["resume_save_s"] - save0)
             _write_resume_point(out, spec, sim, k, book, ref_frames if is_ref else None)
             last_point = time.perf_counter()
-    if is_ref:
-        ref_frames.flush()
     segs = book["segments"]
     result = {"scene": scene, "n_star": n_star, "seed": seed, "method": method, "rows": rows, "ssim_per_frame": ssims,
               "run_s": book["run_s"], "paused_s": book["paused_s"], "paused_before_frames": book["paused_at"],
