@@ -303,7 +303,7 @@ def timing(state: dict, reps: int = 7) -> list[dict]:
 
 
 # ------------------------------------------------------------------------------------------------
-def figure(all_states: dict, frames: list[int], path: Path, panel=(384, 216)) -> None:
+def figure(all_states: dict, frames: list[int], path: Path, panel=(288, 162)) -> None:
     """Rows: scene x method; columns: frame x (old, new). Labels drawn as simple text strips."""
     import imageio.v3 as iio
 

@@ -525,6 +525,27 @@ def test_merged_figures_keep_the_first_sources_figure_whatever_its_suffix(tmp_pa
     assert (out / "figures" / "faucet@16000-figure8.jpg").read_bytes() == b"seed 0"
 
 
+def test_publishing_scales_figure7_down_once_and_leaves_a_published_jpeg_as_it_is(tmp_path):
+    """Figure 7 (a grid of thumbnails) is published at most --thumbs-width px wide, Figure 8 (side
+    by side, difference images) at its size; publishing the published JPEGs again rewrites neither."""
+    from PIL import Image
+
+    from vipfluid.eval.publish import _convert
+    src, dst = tmp_path / "src", tmp_path / "dst"
+    src.mkdir(), dst.mkdir()
+    rng = np.random.default_rng(0)
+    for name in ("faucet@16000-figure7", "faucet@16000-figure8", "faucet@16000-series"):
+        Image.fromarray(rng.integers(0, 255, (120, 300, 3), dtype=np.uint8)).save(src / f"{name}.png")
+    outs = [_convert(src / f"faucet@16000-{n}.png", dst, 72, 200) for n in ("figure7", "figure8", "series")]
+    assert [p.name for p in outs] == ["faucet@16000-figure7.jpg", "faucet@16000-figure8.jpg", "faucet@16000-series.png"]
+    assert [Image.open(p).size for p in outs] == [(200, 80), (300, 120), (300, 120)]
+    again = tmp_path / "again"
+    again.mkdir()
+    for p in outs[:2]:
+        assert _convert(p, again, 72, 200).read_bytes() == p.read_bytes()       # merged in: copied
+        assert _convert(p, dst, 72, 200) == p                                     # onto itself: kept
+
+
 def test_a_pause_file_holds_a_run_between_frames_and_its_wait_is_in_no_timing(quick, tmp_path, monkeypatch):
     """``touch OUT/PAUSE`` (executors.run_job passes its path to every job): the job waits before
     its next frame, and the wait is left out of run_s and of every frame's wall_ms, recorded as

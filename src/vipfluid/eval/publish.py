@@ -3,8 +3,8 @@
     python scripts/publish_eval.py --src runs/eval --dst docs/results/eval-paper
 
 Copies the tables (md, csv, json), paper.md, report.md and eval.json as they are; the figures as
-128-colour PNG (plots: series, Figure 6) or JPEG (image grids: Figures 7 and 8, quality 72), with
-report.md's links rewritten to them; and writes runs.md: every run's machine time (run_s) and host, one row per (scene, n*, seed). The compared frames themselves (compare/, lossless PNG,
+128-colour PNG (plots: series, Figure 6) or JPEG (image grids: Figures 7 and 8, quality 72; Figure
+7, a grid of 4 x 8 thumbnails, at most 900 px wide), with report.md's links rewritten to them; and writes runs.md: every run's machine time (run_s) and host, one row per (scene, n*, seed). The compared frames themselves (compare/, lossless PNG,
 what Table 1 was computed on) are not copied: Figure 8 shows them side by side, and rerunning
 `vipfluid eval --report` on the evaluation directory rewrites them. Every finished group's file
 (eval/groups.py) goes to groups/SCENE@N/seedS.json: a later evaluation takes them in with
@@ -23,20 +23,28 @@ TEXT = ("table1.md", "table1.csv", "table1.json", "table2.md", "table2.csv", "ta
 GRIDS = ("figure7", "figure8")          # photographs of the fluid: JPEG
 
 
-def _convert(src: Path, dst_dir: Path, quality: int) -> Path:
-    """src as a JPEG (GRIDS) or a 128-colour PNG in dst_dir; a file there already with the same
-    pixels is left as it is (republishing does not rewrite figures that did not change)."""
+def _convert(src: Path, dst_dir: Path, quality: int, thumbs_width: int) -> Path:
+    """src as a JPEG (GRIDS; Figure 7 scaled down to at most thumbs_width px wide) or a 128-colour
+    PNG in dst_dir. A JPEG source (a figure published already, merged in) that needs no scaling is
+    copied as it is, and a file there already with the same pixels is left as it is: republishing
+    does not rewrite figures that did not change."""
     import io
 
     import numpy as np
     from PIL import Image
     img = Image.open(src).convert("RGB")
+    grid = any(src.stem.endswith(g) for g in GRIDS)
+    out = dst_dir / (src.stem + ".jpg" if grid else src.name)
+    if grid and src.stem.endswith("figure7") and img.width > thumbs_width:
+        img = img.resize((thumbs_width, round(img.height * thumbs_width / img.width)), Image.Resampling.LANCZOS)
+    elif src.suffix == ".jpg":
+        if src.resolve() != out.resolve():
+            shutil.copyfile(src, out)
+        return out
     buf = io.BytesIO()
-    if any(src.stem.endswith(g) for g in GRIDS):
-        out = dst_dir / (src.stem + ".jpg")
+    if grid:
         img.save(buf, format="JPEG", quality=quality, optimize=True)
     else:
-        out = dst_dir / src.name
         img.quantize(colors=128, method=Image.Quantize.MEDIANCUT).save(buf, format="PNG", optimize=True)
     if out.exists():
         with Image.open(out) as old:
@@ -120,6 +128,7 @@ def main(argv=None) -> int:
     ap.add_argument("--src", required=True, type=Path, help="the evaluation directory (vipfluid eval --out)")
     ap.add_argument("--dst", required=True, type=Path, help="where in the repository")
     ap.add_argument("--jpeg-quality", type=int, default=72)
+    ap.add_argument("--thumbs-width", type=int, default=900, help="Figure 7's grid at most this wide (px)")
     ap.add_argument("--previous", type=Path, help="an earlier published evaluation: paper.md counts the claims "
                                                   "that hold, fail and tie beside its counts")
     a = ap.parse_args(argv)
@@ -151,11 +160,8 @@ def main(argv=None) -> int:
                 {"merged_from": _rel(g["merged_from"])} if g.get("merged_from") else {})
             q.write_text(json.dumps(g, indent=1) + "\n")
     renamed = {}
-    for f in sorted((a.src / "figures").glob("*.jpg")):      # merged in already published
-        shutil.copyfile(f, a.dst / "figures" / f.name)
-        renamed[f.name] = f.name
-    for f in sorted((a.src / "figures").glob("*.png")):
-        out = _convert(f, a.dst / "figures", a.jpeg_quality)
+    for f in sorted((a.src / "figures").glob("*.jpg")) + sorted((a.src / "figures").glob("*.png")):
+        out = _convert(f, a.dst / "figures", a.jpeg_quality, a.thumbs_width)     # a .jpg: merged in, published already
         renamed[f.name] = out.name
     report = (a.src / "report.md").read_text()
     report = re.sub(r"\(figures/([^)]+\.png)\)", lambda m: f"(figures/{renamed.get(m.group(1), m.group(1))})", report)
