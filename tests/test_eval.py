@@ -378,6 +378,27 @@ def test_paper_ordering_lists_only_reversed_pairs():
     assert "| PSNR@fov | 30.00 / 29.00 / 31.00 / 31.00 | 31.89 / 32.86 / 32.90 / 32.72 | differs: LoRes > FovFluid" in md
 
 
+def test_paper_md_opens_with_the_readmes_results_table_in_the_papers_scene_order():
+    """paper.md's "In short": per scene and n*, the seeds, PSNR@salient of LoRes / FovFluid / Ours,
+    Ours's speed-up on both clocks and the particle counts, the paper's values in brackets; scenes
+    in the paper's order within each n*, the smaller n* first; a missing value is '–'."""
+    from vipfluid.eval.paper import comparison_markdown, summary_markdown
+    t1 = [{"scene": s, "n_star": n, "method": m, "n_seeds": k, "psnr_salient": v}
+          for s, n, k in (("faucet", 16000, 3), ("single-dam", 16000, 3), ("single-dam", 32000, 1))
+          for m, v in (("lores", 20.0), ("fovfluid", 21.5), ("vip", 22.25))]
+    t2 = [{"scene": "single-dam", "n_star": 16000, "method": m, "n_seeds": 3, "particles_mean": p,
+           "speedup_wall": w, "speedup_model": c} for m, p, w, c in (("fovfluid", 60e3, 1.5, 1.4), ("vip", 70e3, 1.1, 1.2))]
+    lines = summary_markdown(t1, t2)
+    rows = [ln for ln in lines if ln.startswith("| ") and not ln.startswith("| scene")]
+    assert rows == ["| SingleDam 16k | 3 | 20.00 / 21.50 / 22.25 (28.07 / 29.45 / 30.16) | ×1.10 / ×1.20 (×1.17) "
+                    "| 60.0k / 70.0k (53.2k / 72.6k) |",
+                    "| Faucet 16k | 3 | 20.00 / 21.50 / 22.25 (29.19 / 29.24 / 29.37) | – / – (×1.41) | – / – (24.8k / 38.5k) |",
+                    "| SingleDam 32k | 1 | 20.00 / 21.50 / 22.25 (28.07 / 29.45 / 30.16) | – / – (×1.31) | – / – (80.6k / 111.5k) |"]
+    md = comparison_markdown(t1, t2)
+    assert md.index("## In short") < md.index("## The method's claims")
+    assert summary_markdown([], []) == []
+
+
 def test_claims_are_checked_with_their_intervals():
     """paper.md's claims: Ours >= FovFluid >= LoRes (PSNR@salient, PSNR@overall; FLIP lower is
     better), Ours >= FovFluid in SSIM-static, Ours(-TSp) faster than HiRes; a claim holds or fails
