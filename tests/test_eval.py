@@ -546,9 +546,10 @@ def test_merged_figures_keep_the_first_sources_figure_whatever_its_suffix(tmp_pa
     assert (out / "figures" / "faucet@16000-figure8.jpg").read_bytes() == b"seed 0"
 
 
-def test_publishing_scales_figure7_down_once_and_leaves_a_published_jpeg_as_it_is(tmp_path):
+def test_publishing_scales_figure7_down_once_leaves_a_published_jpeg_and_can_keep_figure7_to_one_n_star(tmp_path):
     """Figure 7 (a grid of thumbnails) is published at most --thumbs-width px wide, Figure 8 (side
-    by side, difference images) at its size; publishing the published JPEGs again rewrites neither."""
+    by side, difference images) at its size; publishing the published JPEGs again rewrites neither.
+    With --figure7-at, Figure 7 is published at those n* only and report.md links no other."""
     from PIL import Image
 
     from vipfluid.eval.publish import _convert
@@ -565,6 +566,14 @@ def test_publishing_scales_figure7_down_once_and_leaves_a_published_jpeg_as_it_i
     for p in outs[:2]:
         assert _convert(p, again, 72, 200).read_bytes() == p.read_bytes()       # merged in: copied
         assert _convert(p, dst, 72, 200) == p                                     # onto itself: kept
+    # --figure7-at 32000: Figure 7 only at that n*, its other image lines dropped from report.md
+    from vipfluid.eval.publish import _published, relink
+    assert _published("faucet@32000-figure7", {32000}) and not _published("faucet@16000-figure7", {32000})
+    assert _published("faucet@16000-figure8", {32000}) and _published("faucet@16000-figure7", None)
+    report = ("## faucet@16000\n![a](figures/faucet@16000-series.png)\n![b](figures/faucet@16000-figure7.jpg)\n"
+              "![c](figures/faucet@16000-figure8.png)\n")
+    assert relink(report, {"faucet@16000-figure8.png": "faucet@16000-figure8.jpg"}, {"faucet@16000-figure7.jpg"}) == (
+        "## faucet@16000\n![a](figures/faucet@16000-series.png)\n![c](figures/faucet@16000-figure8.jpg)\n")
 
 
 def test_a_pause_file_holds_a_run_between_frames_and_its_wait_is_in_no_timing(quick, tmp_path, monkeypatch):

@@ -4,7 +4,8 @@
 
 Copies the tables (md, csv, json), paper.md, report.md and eval.json as they are; the figures as
 128-colour PNG (plots: series, Figure 6) or JPEG (image grids: Figures 7 and 8, quality 72; Figure
-7, a grid of 4 x 8 thumbnails, at most 900 px wide), with report.md's links rewritten to them; and writes runs.md: every run's machine time (run_s) and host, one row per (scene, n*, seed). The compared frames themselves (compare/, lossless PNG,
+7, a grid of 4 x 8 thumbnails, at most 900 px wide; with --figure7-at N,... only at those n*, its
+link left out of report.md elsewhere), with report.md's links rewritten to them; and writes runs.md: every run's machine time (run_s) and host, one row per (scene, n*, seed). The compared frames themselves (compare/, lossless PNG,
 what Table 1 was computed on) are not copied: Figure 8 shows them side by side, and rerunning
 `vipfluid eval --report` on the evaluation directory rewrites them. Every finished group's file
 (eval/groups.py) goes to groups/SCENE@N/seedS.json: a later evaluation takes them in with
@@ -53,6 +54,23 @@ def _convert(src: Path, dst_dir: Path, quality: int, thumbs_width: int) -> Path:
                 return out
     out.write_bytes(buf.getvalue())
     return out
+
+
+def _published(stem: str, figure7_at: set[int] | None) -> bool:
+    """Whether the figure SCENE@N-NAME is published: every one but a Figure 7 at an n* outside
+    ``figure7_at`` (None: every n*)."""
+    if figure7_at is None or not stem.endswith("-figure7"):
+        return True
+    m = re.search(r"@(\d+)-figure7$", stem)
+    return m is None or int(m.group(1)) in figure7_at
+
+
+def relink(report: str, renamed: dict[str, str], left_out: set[str]) -> str:
+    """report.md with its figure links pointing at the published names, and the image lines of
+    the figures left out dropped."""
+    report = "".join(ln for ln in report.splitlines(keepends=True)
+                     if not any(f"](figures/{name})" in ln for name in left_out))
+    return re.sub(r"\(figures/([^)]+\.png)\)", lambda m: f"(figures/{renamed.get(m.group(1), m.group(1))})", report)
 
 
 def _same_group(path: Path, g: dict) -> bool:
@@ -129,9 +147,15 @@ def main(argv=None) -> int:
     ap.add_argument("--dst", required=True, type=Path, help="where in the repository")
     ap.add_argument("--jpeg-quality", type=int, default=72)
     ap.add_argument("--thumbs-width", type=int, default=900, help="Figure 7's grid at most this wide (px)")
+    ap.add_argument("--figure7-at", default=None, metavar="N,...",
+                    help="publish Figure 7 only at these n* (the paper's is at 32000); default: every n*")
     ap.add_argument("--previous", type=Path, help="an earlier published evaluation: paper.md counts the claims "
                                                   "that hold, fail and tie beside its counts")
     a = ap.parse_args(argv)
+    try:
+        figure7_at = None if a.figure7_at is None else {int(v) for v in a.figure7_at.split(",") if v.strip()}
+    except ValueError:
+        ap.error(f"--figure7-at: expected n* values separated by commas (like 32000), got {a.figure7_at!r}")
     if not (a.src / "report.md").exists():
         ap.error(f"--src: {a.src} has no report.md (run vipfluid eval --report on it first)")
     beside = _previous(ap, a.src, a.previous) if a.previous else []
@@ -159,12 +183,15 @@ def main(argv=None) -> int:
             g = {k: v for k, v in g.items() if k != "merged_from"} | (
                 {"merged_from": _rel(g["merged_from"])} if g.get("merged_from") else {})
             q.write_text(json.dumps(g, indent=1) + "\n")
-    renamed = {}
+    renamed, left_out = {}, set()
     for f in sorted((a.src / "figures").glob("*.jpg")) + sorted((a.src / "figures").glob("*.png")):
+        if not _published(f.stem, figure7_at):
+            left_out.add(f.name)
+            (a.dst / "figures" / (f.stem + ".jpg")).unlink(missing_ok=True)
+            continue
         out = _convert(f, a.dst / "figures", a.jpeg_quality, a.thumbs_width)     # a .jpg: merged in, published already
         renamed[f.name] = out.name
-    report = (a.src / "report.md").read_text()
-    report = re.sub(r"\(figures/([^)]+\.png)\)", lambda m: f"(figures/{renamed.get(m.group(1), m.group(1))})", report)
+    report = relink((a.src / "report.md").read_text(), renamed, left_out)
     (a.dst / "report.md").write_text(report)
     (a.dst / "runs.md").write_text(runs_table([g for _, g in groups.values()]))
     size = sum(p.stat().st_size for p in a.dst.rglob("*") if p.is_file())
