@@ -397,6 +397,9 @@ def test_paper_md_opens_with_the_readmes_results_table_in_the_papers_scene_order
     md = comparison_markdown(t1, t2)
     assert md.index("## In short") < md.index("## The method's claims")
     assert summary_markdown([], []) == []
+    # a scene and an n* the paper lacks, a row without values: no brackets, '–'
+    other = summary_markdown([{"scene": "my-scene", "n_star": 2000, "method": "vip", "psnr_salient": None}], [])
+    assert other[-2] == "| MyScene 2k | – | – / – / – | – / – | – / – |"
 
 
 def test_claims_are_checked_with_their_intervals():
@@ -546,34 +549,48 @@ def test_merged_figures_keep_the_first_sources_figure_whatever_its_suffix(tmp_pa
     assert (out / "figures" / "faucet@16000-figure8.jpg").read_bytes() == b"seed 0"
 
 
-def test_publishing_scales_figure7_down_once_leaves_a_published_jpeg_and_can_keep_figure7_to_one_n_star(tmp_path):
+def test_publishing_scales_figure7_down_once_leaves_a_published_jpeg_and_can_keep_figure7_to_one_n_star(tmp_path, capsys):
     """Figure 7 (a grid of thumbnails) is published at most --thumbs-width px wide, Figure 8 (side
-    by side, difference images) at its size; publishing the published JPEGs again rewrites neither.
-    With --figure7-at, Figure 7 is published at those n* only and report.md links no other."""
+    by side, difference images) at its size; publishing again rewrites no figure. With
+    --figure7-at, Figure 7 is published at those n* only: the others leave DST and report.md."""
     from PIL import Image
 
-    from vipfluid.eval.publish import _convert
+    from vipfluid.eval.publish import main as publish
     src, dst = tmp_path / "src", tmp_path / "dst"
-    src.mkdir(), dst.mkdir()
+    (src / "figures").mkdir(parents=True)
     rng = np.random.default_rng(0)
-    for name in ("faucet@16000-figure7", "faucet@16000-figure8", "faucet@16000-series"):
-        Image.fromarray(rng.integers(0, 255, (120, 300, 3), dtype=np.uint8)).save(src / f"{name}.png")
-    outs = [_convert(src / f"faucet@16000-{n}.png", dst, 72, 200) for n in ("figure7", "figure8", "series")]
-    assert [p.name for p in outs] == ["faucet@16000-figure7.jpg", "faucet@16000-figure8.jpg", "faucet@16000-series.png"]
-    assert [Image.open(p).size for p in outs] == [(200, 80), (300, 120), (300, 120)]
-    again = tmp_path / "again"
-    again.mkdir()
-    for p in outs[:2]:
-        assert _convert(p, again, 72, 200).read_bytes() == p.read_bytes()       # merged in: copied
-        assert _convert(p, dst, 72, 200) == p                                     # onto itself: kept
-    # --figure7-at 32000: Figure 7 only at that n*, its other image lines dropped from report.md
-    from vipfluid.eval.publish import _published, relink
-    assert _published("faucet@32000-figure7", {32000}) and not _published("faucet@16000-figure7", {32000})
-    assert _published("faucet@16000-figure8", {32000}) and _published("faucet@16000-figure7", None)
-    report = ("## faucet@16000\n![a](figures/faucet@16000-series.png)\n![b](figures/faucet@16000-figure7.jpg)\n"
-              "![c](figures/faucet@16000-figure8.png)\n")
-    assert relink(report, {"faucet@16000-figure8.png": "faucet@16000-figure8.jpg"}, {"faucet@16000-figure7.jpg"}) == (
-        "## faucet@16000\n![a](figures/faucet@16000-series.png)\n![c](figures/faucet@16000-figure8.jpg)\n")
+    names = [f"faucet@{n}-{f}" for n in (16000, 32000) for f in ("series", "figure7", "figure8")]
+    for name in names:
+        Image.fromarray(rng.integers(0, 255, (120, 300, 3), dtype=np.uint8)).save(src / "figures" / f"{name}.png")
+    (src / "report.md").write_text("# report\n" + "".join(f"![{n}](figures/{n}.png)\n" for n in names))
+    assert publish(["--src", str(src), "--dst", str(dst), "--thumbs-width", "200"]) == 0
+    figs = dst / "figures"
+    assert sorted(p.name for p in figs.iterdir()) == sorted(
+        f"{n}.png" if n.endswith("series") else f"{n}.jpg" for n in names)
+    assert Image.open(figs / "faucet@16000-figure7.jpg").size == (200, 80)        # scaled down
+    assert Image.open(figs / "faucet@16000-figure8.jpg").size == (300, 120)       # as it is
+    assert "](figures/faucet@16000-figure8.jpg)" in (dst / "report.md").read_text()
+    stamps = {p.name: p.stat().st_mtime_ns for p in figs.iterdir()}
+    # the next source holds the published JPEGs (merged in, eval/groups.py): copied as they are
+    later = tmp_path / "later"
+    (later / "figures").mkdir(parents=True)
+    for p in figs.iterdir():
+        (later / "figures" / p.name).write_bytes(p.read_bytes())
+    (later / "report.md").write_text((dst / "report.md").read_text())
+    assert publish(["--src", str(later), "--dst", str(dst), "--thumbs-width", "200"]) == 0
+    assert {p.name: p.stat().st_mtime_ns for p in figs.iterdir()} == stamps      # nothing rewritten
+    assert publish(["--src", str(later), "--dst", str(dst), "--figure7-at", "32000"]) == 0
+    assert not (figs / "faucet@16000-figure7.jpg").exists() and (figs / "faucet@32000-figure7.jpg").exists()
+    report = (dst / "report.md").read_text()
+    assert "faucet@16000-figure7" not in report and "](figures/faucet@32000-figure7.jpg)" in report
+    assert "Figure 7 at n* = 32000 only (1 left out)" in capsys.readouterr().out
+    # a published Figure 7 whose source is gone goes too
+    (figs / "faucet@2000-figure7.jpg").write_bytes(b"old")
+    assert publish(["--src", str(later), "--dst", str(dst), "--figure7-at", "32000"]) == 0
+    assert not (figs / "faucet@2000-figure7.jpg").exists()
+    with pytest.raises(SystemExit) as e:
+        publish(["--src", str(later), "--dst", str(dst), "--figure7-at", "32k"])
+    assert e.value.code == 2 and "--figure7-at: expected n* values" in capsys.readouterr().err
 
 
 def test_a_pause_file_holds_a_run_between_frames_and_its_wait_is_in_no_timing(quick, tmp_path, monkeypatch):

@@ -592,7 +592,7 @@ def summary_markdown(t1: list[dict], t2: list[dict]) -> list[str]:
         if ref:
             speed += f" ({_fmt(ref['speedup'][2], 'speedup')})"
             parts += " (" + " / ".join(_fmt(v, "particles") for v in ref["particles_mean"][1:3]) + ")"
-        lines.append(f"| {scene_name(scene)} {_nstar(n)} | {seeds} | {psnr} | {speed} | {parts} |")
+        lines.append(f"| {scene_name(scene)} {_nstar(n)} | {seeds or '–'} | {psnr} | {speed} | {parts} |")
     return lines + [""]
 
 

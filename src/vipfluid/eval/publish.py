@@ -4,8 +4,8 @@
 
 Copies the tables (md, csv, json), paper.md, report.md and eval.json as they are; the figures as
 128-colour PNG (plots: series, Figure 6) or JPEG (image grids: Figures 7 and 8, quality 72; Figure
-7, a grid of 4 x 8 thumbnails, at most 900 px wide; with --figure7-at N,... only at those n*, its
-link left out of report.md elsewhere), with report.md's links rewritten to them; and writes runs.md: every run's machine time (run_s) and host, one row per (scene, n*, seed). The compared frames themselves (compare/, lossless PNG,
+7, a grid of thumbnails, at most 900 px wide; with --figure7-at N,... only at those n*: the
+others are removed from DST and their links from report.md), with report.md's links rewritten to them; and writes runs.md: every run's machine time (run_s) and host, one row per (scene, n*, seed). The compared frames themselves (compare/, lossless PNG,
 what Table 1 was computed on) are not copied: Figure 8 shows them side by side, and rerunning
 `vipfluid eval --report` on the evaluation directory rewrites them. Every finished group's file
 (eval/groups.py) goes to groups/SCENE@N/seedS.json: a later evaluation takes them in with
@@ -15,6 +15,7 @@ group that DST holds and the source lacks (merge DST into the source first).
 from __future__ import annotations
 
 import argparse
+import filecmp
 import json
 import re
 import shutil
@@ -36,10 +37,10 @@ def _convert(src: Path, dst_dir: Path, quality: int, thumbs_width: int) -> Path:
     img = Image.open(src).convert("RGB")
     grid = any(src.stem.endswith(g) for g in GRIDS)
     out = dst_dir / (src.stem + ".jpg" if grid else src.name)
-    if grid and src.stem.endswith("figure7") and img.width > thumbs_width:
+    if grid and _is_figure7(src.stem) and img.width > thumbs_width:
         img = img.resize((thumbs_width, round(img.height * thumbs_width / img.width)), Image.Resampling.LANCZOS)
     elif src.suffix == ".jpg":
-        if src.resolve() != out.resolve():
+        if src.resolve() != out.resolve() and not (out.exists() and filecmp.cmp(src, out, shallow=False)):
             shutil.copyfile(src, out)
         return out
     buf = io.BytesIO()
@@ -56,10 +57,14 @@ def _convert(src: Path, dst_dir: Path, quality: int, thumbs_width: int) -> Path:
     return out
 
 
+def _is_figure7(stem: str) -> bool:
+    return stem.endswith("-figure7")
+
+
 def _published(stem: str, figure7_at: set[int] | None) -> bool:
     """Whether the figure SCENE@N-NAME is published: every one but a Figure 7 at an n* outside
     ``figure7_at`` (None: every n*)."""
-    if figure7_at is None or not stem.endswith("-figure7"):
+    if figure7_at is None or not _is_figure7(stem):
         return True
     m = re.search(r"@(\d+)-figure7$", stem)
     return m is None or int(m.group(1)) in figure7_at
@@ -155,6 +160,8 @@ def main(argv=None) -> int:
     try:
         figure7_at = None if a.figure7_at is None else {int(v) for v in a.figure7_at.split(",") if v.strip()}
     except ValueError:
+        figure7_at = set()
+    if figure7_at is not None and not figure7_at:
         ap.error(f"--figure7-at: expected n* values separated by commas (like 32000), got {a.figure7_at!r}")
     if not (a.src / "report.md").exists():
         ap.error(f"--src: {a.src} has no report.md (run vipfluid eval --report on it first)")
@@ -191,11 +198,16 @@ def main(argv=None) -> int:
             continue
         out = _convert(f, a.dst / "figures", a.jpeg_quality, a.thumbs_width)     # a .jpg: merged in, published already
         renamed[f.name] = out.name
+    for old in (a.dst / "figures").glob("*-figure7.jpg"):   # published before, its source gone
+        if not _published(old.stem, figure7_at):
+            old.unlink()
     report = relink((a.src / "report.md").read_text(), renamed, left_out)
     (a.dst / "report.md").write_text(report)
     (a.dst / "runs.md").write_text(runs_table([g for _, g in groups.values()]))
     size = sum(p.stat().st_size for p in a.dst.rglob("*") if p.is_file())
-    print(f"wrote {a.dst}: {len(renamed)} figures, {size / 1e6:.2f} MB")
+    print(f"wrote {a.dst}: {len(renamed)} figures, {size / 1e6:.2f} MB"
+          + (f"; Figure 7 at n* = {', '.join(map(str, sorted(figure7_at)))} only"
+             f" ({len(left_out)} left out)" if figure7_at is not None else ""))
     return 0
 
 
