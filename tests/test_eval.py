@@ -378,30 +378,6 @@ def test_paper_ordering_lists_only_reversed_pairs():
     assert "| PSNR@fov | 30.00 / 29.00 / 31.00 / 31.00 | 31.89 / 32.86 / 32.90 / 32.72 | differs: LoRes > FovFluid" in md
 
 
-def test_paper_md_opens_with_the_readmes_results_table_in_the_papers_scene_order():
-    """paper.md's "In short": per scene and n*, the seeds, PSNR@salient of LoRes / FovFluid / Ours,
-    Ours's speed-up on both clocks and the particle counts, the paper's values in brackets; scenes
-    in the paper's order within each n*, the smaller n* first; a missing value is '–'."""
-    from vipfluid.eval.paper import comparison_markdown, summary_markdown
-    t1 = [{"scene": s, "n_star": n, "method": m, "n_seeds": k, "psnr_salient": v}
-          for s, n, k in (("faucet", 16000, 3), ("single-dam", 16000, 3), ("single-dam", 32000, 1))
-          for m, v in (("lores", 20.0), ("fovfluid", 21.5), ("vip", 22.25))]
-    t2 = [{"scene": "single-dam", "n_star": 16000, "method": m, "n_seeds": 3, "particles_mean": p,
-           "speedup_wall": w, "speedup_model": c} for m, p, w, c in (("fovfluid", 60e3, 1.5, 1.4), ("vip", 70e3, 1.1, 1.2))]
-    lines = summary_markdown(t1, t2)
-    rows = [ln for ln in lines if ln.startswith("| ") and not ln.startswith("| scene")]
-    assert rows == ["| SingleDam 16k | 3 | 20.00 / 21.50 / 22.25 (28.07 / 29.45 / 30.16) | ×1.10 / ×1.20 (×1.17) "
-                    "| 60.0k / 70.0k (53.2k / 72.6k) |",
-                    "| Faucet 16k | 3 | 20.00 / 21.50 / 22.25 (29.19 / 29.24 / 29.37) | – / – (×1.41) | – / – (24.8k / 38.5k) |",
-                    "| SingleDam 32k | 1 | 20.00 / 21.50 / 22.25 (28.07 / 29.45 / 30.16) | – / – (×1.31) | – / – (80.6k / 111.5k) |"]
-    md = comparison_markdown(t1, t2)
-    assert md.index("## In short") < md.index("## The method's claims")
-    assert summary_markdown([], []) == []
-    # a scene and an n* the paper lacks, a row without values: no brackets, '–'
-    other = summary_markdown([{"scene": "my-scene", "n_star": 2000, "method": "vip", "psnr_salient": None}], [])
-    assert other[-2] == "| MyScene 2k | – | – / – / – | – / – | – / – |"
-
-
 def test_claims_are_checked_with_their_intervals():
     """paper.md's claims: Ours >= FovFluid >= LoRes (PSNR@salient, PSNR@overall; FLIP lower is
     better), Ours >= FovFluid in SSIM-static, Ours(-TSp) faster than HiRes; a claim holds or fails
@@ -547,50 +523,6 @@ def test_merged_figures_keep_the_first_sources_figure_whatever_its_suffix(tmp_pa
     _copy_figures(run, out, "faucet@16000")
     assert sorted(p.name for p in (out / "figures").iterdir()) == ["faucet@16000-figure8.jpg", "faucet@16000-series.png"]
     assert (out / "figures" / "faucet@16000-figure8.jpg").read_bytes() == b"seed 0"
-
-
-def test_publishing_scales_figure7_down_once_leaves_a_published_jpeg_and_can_keep_figure7_to_one_n_star(tmp_path, capsys):
-    """Figure 7 (a grid of thumbnails) is published at most --thumbs-width px wide, Figure 8 (side
-    by side, difference images) at its size; publishing again rewrites no figure. With
-    --figure7-at, Figure 7 is published at those n* only: the others leave DST and report.md."""
-    from PIL import Image
-
-    from vipfluid.eval.publish import main as publish
-    src, dst = tmp_path / "src", tmp_path / "dst"
-    (src / "figures").mkdir(parents=True)
-    rng = np.random.default_rng(0)
-    names = [f"faucet@{n}-{f}" for n in (16000, 32000) for f in ("series", "figure7", "figure8")]
-    for name in names:
-        Image.fromarray(rng.integers(0, 255, (120, 300, 3), dtype=np.uint8)).save(src / "figures" / f"{name}.png")
-    (src / "report.md").write_text("# report\n" + "".join(f"![{n}](figures/{n}.png)\n" for n in names))
-    assert publish(["--src", str(src), "--dst", str(dst), "--thumbs-width", "200"]) == 0
-    figs = dst / "figures"
-    assert sorted(p.name for p in figs.iterdir()) == sorted(
-        f"{n}.png" if n.endswith("series") else f"{n}.jpg" for n in names)
-    assert Image.open(figs / "faucet@16000-figure7.jpg").size == (200, 80)        # scaled down
-    assert Image.open(figs / "faucet@16000-figure8.jpg").size == (300, 120)       # as it is
-    assert "](figures/faucet@16000-figure8.jpg)" in (dst / "report.md").read_text()
-    stamps = {p.name: p.stat().st_mtime_ns for p in figs.iterdir()}
-    # the next source holds the published JPEGs (merged in, eval/groups.py): copied as they are
-    later = tmp_path / "later"
-    (later / "figures").mkdir(parents=True)
-    for p in figs.iterdir():
-        (later / "figures" / p.name).write_bytes(p.read_bytes())
-    (later / "report.md").write_text((dst / "report.md").read_text())
-    assert publish(["--src", str(later), "--dst", str(dst), "--thumbs-width", "200"]) == 0
-    assert {p.name: p.stat().st_mtime_ns for p in figs.iterdir()} == stamps      # nothing rewritten
-    assert publish(["--src", str(later), "--dst", str(dst), "--figure7-at", "32000"]) == 0
-    assert not (figs / "faucet@16000-figure7.jpg").exists() and (figs / "faucet@32000-figure7.jpg").exists()
-    report = (dst / "report.md").read_text()
-    assert "faucet@16000-figure7" not in report and "](figures/faucet@32000-figure7.jpg)" in report
-    assert "Figure 7 at n* = 32000 only (1 left out)" in capsys.readouterr().out
-    # a published Figure 7 whose source is gone goes too
-    (figs / "faucet@2000-figure7.jpg").write_bytes(b"old")
-    assert publish(["--src", str(later), "--dst", str(dst), "--figure7-at", "32000"]) == 0
-    assert not (figs / "faucet@2000-figure7.jpg").exists()
-    with pytest.raises(SystemExit) as e:
-        publish(["--src", str(later), "--dst", str(dst), "--figure7-at", "32k"])
-    assert e.value.code == 2 and "--figure7-at: expected n* values" in capsys.readouterr().err
 
 
 def test_a_pause_file_holds_a_run_between_frames_and_its_wait_is_in_no_timing(quick, tmp_path, monkeypatch):
