@@ -304,7 +304,8 @@ def timing(state: dict, reps: int = 7) -> list[dict]:
 
 # ------------------------------------------------------------------------------------------------
 def figure(all_states: dict, frames: list[int], path: Path, panel=(288, 162)) -> None:
-    """Rows: scene x method; columns: frame x (old, new). Labels drawn as simple text strips."""
+    """Rows: scene x method; columns: frame x (old, new), each a 960x540 render shown at ``panel`` px.
+    No labels: docs/results/render-quality.md names the rows and columns."""
     import imageio.v3 as iio
 
     from vipfluid.scenes import load_scene
