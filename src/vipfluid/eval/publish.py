@@ -34,15 +34,17 @@ def _convert(src: Path, dst_dir: Path, quality: int, thumbs_width: int) -> Path:
 
     import numpy as np
     from PIL import Image
-    img = Image.open(src).convert("RGB")
     grid = any(src.stem.endswith(g) for g in GRIDS)
     out = dst_dir / (src.stem + ".jpg" if grid else src.name)
-    if grid and _is_figure7(src.stem) and img.width > thumbs_width:
-        img = img.resize((thumbs_width, round(img.height * thumbs_width / img.width)), Image.Resampling.LANCZOS)
-    elif src.suffix == ".jpg":
+    with Image.open(src) as head:                  # the size from the header, nothing decoded yet
+        scale = grid and _is_figure7(src.stem) and head.width > thumbs_width
+    if src.suffix == ".jpg" and not scale:
         if src.resolve() != out.resolve() and not (out.exists() and filecmp.cmp(src, out, shallow=False)):
             shutil.copyfile(src, out)
         return out
+    img = Image.open(src).convert("RGB")
+    if scale:
+        img = img.resize((thumbs_width, round(img.height * thumbs_width / img.width)), Image.Resampling.LANCZOS)
     buf = io.BytesIO()
     if grid:
         img.save(buf, format="JPEG", quality=quality, optimize=True)
@@ -193,12 +195,11 @@ def main(argv=None) -> int:
     renamed, left_out = {}, set()
     for f in sorted((a.src / "figures").glob("*.jpg")) + sorted((a.src / "figures").glob("*.png")):
         if not _published(f.stem, figure7_at):
-            left_out.add(f.name)
-            (a.dst / "figures" / (f.stem + ".jpg")).unlink(missing_ok=True)
+            left_out.add(f.name)                    # its published copy goes below
             continue
         out = _convert(f, a.dst / "figures", a.jpeg_quality, a.thumbs_width)     # a .jpg: merged in, published already
         renamed[f.name] = out.name
-    for old in (a.dst / "figures").glob("*-figure7.jpg"):   # published before, its source gone
+    for old in (a.dst / "figures").glob("*-figure7.jpg"):   # published before at an n* left out
         if not _published(old.stem, figure7_at):
             old.unlink()
     report = relink((a.src / "report.md").read_text(), renamed, left_out)
