@@ -70,3 +70,35 @@ def test_publishing_scales_figure7_down_once_leaves_a_published_jpeg_and_can_kee
     with pytest.raises(SystemExit) as e:
         publish(["--src", str(later), "--dst", str(dst), "--figure7-at", "32k"])
     assert e.value.code == 2 and "--figure7-at: expected n* values" in capsys.readouterr().err
+
+
+def test_publishing_beside_a_previous_rerun_names_it_as_asked(tmp_path, capsys):
+    """--previous PATH adds paper.md's counts beside an earlier evaluation, named by its path, or by
+    --previous-label (where it lies in git history once the directory is replaced); an empty label,
+    or a label without --previous, is refused in one line before anything is written."""
+    import shutil
+    from pathlib import Path
+
+    from vipfluid.eval.publish import main as publish
+    here = Path(__file__).resolve().parents[1] / "docs" / "results" / "eval-paper-next"
+    src, old, dst = tmp_path / "src", tmp_path / "old", tmp_path / "dst"
+    for d in (src, old):
+        d.mkdir()
+        for name in ("table1.json", "table2.json"):
+            shutil.copyfile(here / name, d / name)
+    (src / "paper.md").write_text("# paper\n")
+    (src / "report.md").write_text("# report\n")
+    assert publish(["--src", str(src), "--dst", str(dst), "--previous", str(old),
+                    "--previous-label", " docs/results/eval-paper at 9b82412 "]) == 0
+    paper = (dst / "paper.md").read_text()
+    assert "## Beside the previous rerun (docs/results/eval-paper at 9b82412)" in paper
+    assert paper.count("| 16k |") == 1 and paper.count("| 32k |") == 1     # a row per n*
+    assert publish(["--src", str(src), "--dst", str(dst), "--previous", str(old)]) == 0
+    assert f"## Beside the previous rerun ({Path(*old.parts[-4:])})" in (dst / "paper.md").read_text()
+    for bad in (["--previous", str(old), "--previous-label", " "], ["--previous-label", "x"]):
+        (dst / "paper.md").unlink(missing_ok=True)
+        with pytest.raises(SystemExit) as e:
+            publish(["--src", str(src), "--dst", str(dst), *bad])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert e.value.code == 2 and err[-1].endswith("--previous-label: expected a non-empty name, given with --previous")
+        assert not (dst / "paper.md").exists()

@@ -158,6 +158,9 @@ def main(argv=None) -> int:
                     help="publish Figure 7 only at these n* (the paper's is at 32000); default: every n*")
     ap.add_argument("--previous", type=Path, help="an earlier published evaluation: paper.md counts the claims "
                                                   "that hold, fail and tie beside its counts")
+    ap.add_argument("--previous-label", metavar="TEXT",
+                    help="how paper.md names --previous (default: its path), e.g. where it lies in git history "
+                         "once the directory is replaced")
     a = ap.parse_args(argv)
     try:
         figure7_at = None if a.figure7_at is None else {int(v) for v in a.figure7_at.split(",") if v.strip()}
@@ -167,7 +170,9 @@ def main(argv=None) -> int:
         ap.error(f"--figure7-at: expected n* values separated by commas (like 32000), got {a.figure7_at!r}")
     if not (a.src / "report.md").exists():
         ap.error(f"--src: {a.src} has no report.md (run vipfluid eval --report on it first)")
-    beside = _previous(ap, a.src, a.previous) if a.previous else []
+    if a.previous_label is not None and (not a.previous or not a.previous_label.strip()):
+        ap.error("--previous-label: expected a non-empty name, given with --previous")
+    beside = _previous(ap, a.src, a.previous, a.previous_label) if a.previous else []
     from ..config import ConfigError
     try:
         groups = _groups(a.src)
@@ -212,8 +217,9 @@ def main(argv=None) -> int:
     return 0
 
 
-def _previous(ap, src: Path, prev: Path) -> list[str]:
-    """paper.md's section beside the earlier evaluation ``prev`` (its table1.json, table2.json)."""
+def _previous(ap, src: Path, prev: Path, label: str | None = None) -> list[str]:
+    """paper.md's section beside the earlier evaluation ``prev`` (its table1.json, table2.json), named
+    ``label`` (default: its path)."""
     from .paper import previous_markdown
 
     def rows(d: Path, name: str) -> list[dict]:
@@ -224,7 +230,8 @@ def _previous(ap, src: Path, prev: Path) -> list[str]:
     if not (src / "paper.md").exists():
         ap.error(f"--src: {src} has no paper.md (run vipfluid eval --report on it first)")
     return previous_markdown(rows(src, "table1.json"), rows(src, "table2.json"),
-                             rows(prev, "table1.json"), rows(prev, "table2.json"), _rel(str(prev.resolve())))
+                             rows(prev, "table1.json"), rows(prev, "table2.json"),
+                             label.strip() if label else _rel(str(prev.resolve())))
 
 
 def _rel(path: str) -> str:
