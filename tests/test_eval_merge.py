@@ -62,6 +62,7 @@ def test_merged_groups_join_the_tables_and_are_not_run_again(tmp_path, capsys):
     s = run_eval(eval_config("quick", seeds=[0, 1, 2], **KW), d, progress=False, report_only=True, merge=[pub, b])
     assert sorted(s["merged"]) == ["single-dam@200 seed 0", "single-dam@200 seed 1"]
     assert any("seed 2" in m for m in s["missing"]) and not list((d / "runs").glob("*/seed2/*/result.json"))
+    assert "; 0 run(s) computed in this invocation" in (d / "report.md").read_text()      # merged, none run
     for table in ("table1", "table2"):
         assert _rows(d, table) == _rows(b, table), table
     with pytest.raises(ConfigError, match="holds no evaluation"):

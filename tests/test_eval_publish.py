@@ -102,3 +102,18 @@ def test_publishing_beside_a_previous_rerun_names_it_as_asked(tmp_path, capsys):
         err = capsys.readouterr().err.strip().splitlines()
         assert e.value.code == 2 and err[-1].endswith("--previous-label: expected a non-empty name, given with --previous")
         assert not (dst / "paper.md").exists()
+
+
+def test_table2_says_when_its_runs_were_on_several_machines():
+    """Table 2's heading names how many machines (host, CPU, boot id) and CPU models the runs it
+    averages were on, and nothing where they were on one; every VM here has the same host name, so
+    the boot id and the CPU tell machines apart."""
+    from vipfluid.eval.report import machines_note
+    a = {"host": "vm", "cpu": "AMD EPYC (family 26)", "boot_id": "b1"}
+    assert machines_note([a, dict(a)]) == ""
+    assert machines_note([]) == ""
+    note = machines_note([a, {**a, "boot_id": "b2"}, {**a, "cpu": "AMD EPYC (family 25)", "boot_id": "b3"}])
+    assert note.startswith(" Runs on 3 machines (host, CPU and boot id as recorded; machines()), CPUs as recorded: "
+                           "AMD EPYC (family 25); AMD EPYC (family 26).")
+    assert "ms, fps and τ columns average over them" in note
+    assert "CPU not recorded" in machines_note([a, {"host": "vm"}])     # a run from before CPUs were recorded

@@ -88,6 +88,21 @@ def machines(runs) -> int:
     return len({(r.get("host"), r.get("cpu"), r.get("boot_id")) for r in runs})
 
 
+def machines_note(runs) -> str:
+    """Table 2's words on where the wall clock was measured, from what the runs recorded (host, CPU,
+    boot id): nothing where they all ran on one machine, else how many machines and CPU models, so
+    that a reader of a merged evaluation knows its ms columns average over machines (each seed's
+    speed-up stays a ratio within one machine, or is left out: machines())."""
+    runs = list(runs)
+    n = machines(runs)
+    if n <= 1:
+        return ""
+    cpus = sorted({r.get("cpu") or "CPU not recorded" for r in runs})
+    return (f" Runs on {n} machines (host, CPU and boot id as recorded; machines()), CPUs as recorded: {'; '.join(cpus)}."
+            " The ms, fps and τ columns average over them; a seed's wall-clock speed-up is a ratio within one"
+            " machine (docs/decisions/eval-one-machine.md).")
+
+
 def table1_quality(cfg: EvalConfig, out: Path, scene: str, n: int, seed: int, res: dict) -> dict:
     """Table 1's PSNRs, FLIPs and SSIM-static of every method for one seed, recomputed from the
     compared frames kept as PNG (runs/.../compare.png, HiRes reference.png) and the reference's
@@ -313,7 +328,7 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
     figs.mkdir(exist_ok=True)
     fig_links = []
     missing = []
-    old_refs, ppds, hosts, clock = [], set(), set(), None
+    old_refs, ppds, counted, clock = [], set(), [], None      # counted: every run in the tables (machines_note)
     codes, merged_in = set(), []
     for scene in cfg.scenes:
         for n in cfg.n_stars:
@@ -337,7 +352,7 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
                         split.append(f"{tag} seed {seed}")
                     shifts[seed] = g.get("shift")
                     run_s += sum(r.get("run_s") or 0.0 for m, r in runs.items() if m in cfg.methods)
-                    hosts.update(r["host"] for m, r in runs.items() if m in cfg.methods and r.get("host"))
+                    counted += [r for m, r in runs.items() if m in cfg.methods]
                     clock = clock or g.get("temporal")
                     if g.get("flip_ppd"):
                         ppds.add(round(g["flip_ppd"], 2))
@@ -347,7 +362,7 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
                 res = {m: json.loads((job_dir(out, scene, n, seed, m) / "result.json").read_text())
                        for m in cfg.methods}
                 run_s += sum(r.get("run_s", 0.0) for r in res.values())
-                hosts.update(r["host"] for r in res.values() if r.get("host"))
+                counted += list(res.values())
                 clock = clock or res["hires"]["temporal"]
                 # ---- Table 1: from the kept PNGs and the reference's masks (written beside them)
                 qual = table1_quality(cfg, out, scene, n, seed, res)
@@ -419,7 +434,7 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
           f"camera's), mean over the same regions (eval-flip.md); SSIM-cumul over frames 1-{cfg.frames}. "
           f"{seeds_text} Machine: {machine}.")
     executed = f" Jobs run by: {executor}." if executor else ""
-    on_hosts = f" Runs on {len(hosts)} hosts ({', '.join(sorted(hosts))}): wall columns mix machines." if len(hosts) > 1 else ""
+    on_hosts = machines_note(counted)
     if split:
         on_hosts += (f" No wall-clock speed-up for {', '.join(split)}: its runs were on more than one machine "
                      "(another boot, or CPU; docs/decisions/eval-one-machine.md), so a cell over its seeds is "
