@@ -80,7 +80,7 @@ def test_publishing_beside_a_previous_rerun_names_it_as_asked(tmp_path, capsys):
     from pathlib import Path
 
     from vipfluid.eval.publish import main as publish
-    here = Path(__file__).resolve().parents[1] / "docs" / "results" / "eval-paper-next"
+    here = Path(__file__).resolve().parents[1] / "docs" / "results" / "eval-paper"       # any published tables
     src, old, dst = tmp_path / "src", tmp_path / "old", tmp_path / "dst"
     for d in (src, old):
         d.mkdir()
