@@ -323,12 +323,11 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
     t1, t2, tshift = [], [], []
     recorded: dict[tuple, dict] = {}            # (scene, n*, method) -> paper.md's over_recorded quantities
     split: list[str] = []                       # the seeds whose runs were on more than one machine
-    run_s = 0.0                                 # machine time of every finished run, whichever invocation ran it
     figs = out / "figures"
     figs.mkdir(exist_ok=True)
     fig_links = []
     missing = []
-    old_refs, ppds, counted, clock = [], set(), [], None      # counted: every run in the tables (machines_note)
+    old_refs, ppds, counted, clock = [], set(), [], None      # counted: every finished run in the tables
     codes, merged_in = set(), []
     for scene in cfg.scenes:
         for n in cfg.n_stars:
@@ -344,15 +343,15 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
                         continue
                     # ---- a group merged from another evaluation (eval/groups.py): its rows as they are
                     runs = g.get("runs") or {}
-                    apart = machines(r for m, r in runs.items() if m in cfg.methods) > 1
+                    kept = [r for m, r in runs.items() if m in cfg.methods]
+                    apart = machines(kept) > 1
                     for m in cfg.methods:
                         s1[m][seed] = g["table1"][m]
                         s2[m][seed] = {**g["table2"][m], "speedup_wall": None} if apart else g["table2"][m]
                     if apart:
                         split.append(f"{tag} seed {seed}")
                     shifts[seed] = g.get("shift")
-                    run_s += sum(r.get("run_s") or 0.0 for m, r in runs.items() if m in cfg.methods)
-                    counted += [r for m, r in runs.items() if m in cfg.methods]
+                    counted += kept
                     clock = clock or g.get("temporal")
                     if g.get("flip_ppd"):
                         ppds.add(round(g["flip_ppd"], 2))
@@ -361,8 +360,7 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
                     continue
                 res = {m: json.loads((job_dir(out, scene, n, seed, m) / "result.json").read_text())
                        for m in cfg.methods}
-                run_s += sum(r.get("run_s", 0.0) for r in res.values())
-                counted += list(res.values())
+                counted += res.values()
                 clock = clock or res["hires"]["temporal"]
                 # ---- Table 1: from the kept PNGs and the reference's masks (written beside them)
                 qual = table1_quality(cfg, out, scene, n, seed, res)
@@ -435,6 +433,7 @@ def aggregate(cfg: EvalConfig, out: Path, command: str = "", wall_s: float | Non
           f"{seeds_text} Machine: {machine}.")
     executed = f" Jobs run by: {executor}." if executor else ""
     on_hosts = machines_note(counted)
+    run_s = sum(r.get("run_s") or 0.0 for r in counted)     # machine time of every finished run, whichever invocation ran it
     if split:
         on_hosts += (f" No wall-clock speed-up for {', '.join(split)}: its runs were on more than one machine "
                      "(another boot, or CPU; docs/decisions/eval-one-machine.md), so a cell over its seeds is "
