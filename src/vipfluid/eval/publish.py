@@ -21,6 +21,8 @@ import re
 import shutil
 from pathlib import Path
 
+from ..io.atomic import write_json_atomic
+
 TEXT = ("table1.md", "table1.csv", "table1.json", "table2.md", "table2.csv", "table2.json", "paper.md", "eval.json")
 GRIDS = ("figure7", "figure8")          # photographs of the fluid: JPEG
 
@@ -196,7 +198,7 @@ def main(argv=None) -> int:
         if p.resolve() != q.resolve() and not _same_group(q, g):
             g = {k: v for k, v in g.items() if k != "merged_from"} | (
                 {"merged_from": _rel(g["merged_from"])} if g.get("merged_from") else {})
-            q.write_text(json.dumps(g, indent=1) + "\n")
+            write_json_atomic(q, g)   # as groups.py writes them: the same format, never half-written
     renamed, left_out = {}, set()
     for f in sorted((a.src / "figures").glob("*.jpg")) + sorted((a.src / "figures").glob("*.png")):
         if not _published(f.stem, figure7_at):
